@@ -1,0 +1,1 @@
+"""Robot definitions: facts (joints, gains, default pose) and MJX model builders."""
