@@ -1,0 +1,125 @@
+"""Raw env steps/s vs training env steps/s on the same env and batch, in one run; JSON out.
+
+    python bench/throughput.py --env h1_flat --num-envs 4096 8192
+    python bench/throughput.py --precision default highest   # TF32 vs full fp32 matmuls
+
+raw: a jitted lax.scan of the vmapped env step with uniform random actions in [-1, 1]
+(no learning, no resets). train: the full PPO iteration (rollout with auto-reset, GAE,
+5 x 4 minibatch updates, normaliser). ratio = train / raw: what the learner costs on top of
+physics. compile_s: lowering + compiling the jitted training call.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def raw_rate(env, num_envs: int, steps: int, repeats: int) -> dict:
+    import jax
+    import jax.numpy as jnp
+
+    v_step = jax.vmap(env.step)
+
+    @jax.jit
+    def roll(state, rng):
+        def body(carry, _):
+            s, k = carry
+            k, k_a = jax.random.split(k)
+            a = jax.random.uniform(k_a, (num_envs, env.action_size), minval=-1.0, maxval=1.0)
+            return (v_step(s, a), k), None
+        (state, _), _ = jax.lax.scan(body, (state, rng), None, length=steps)
+        return state
+
+    state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), num_envs))
+    t0 = time.time()
+    compiled = roll.lower(state, jax.random.PRNGKey(1)).compile()
+    compile_s = time.time() - t0
+    out = compiled(state, jax.random.PRNGKey(1))
+    jax.block_until_ready(out)
+    times = []
+    for i in range(repeats):
+        t0 = time.time()
+        out = compiled(state, jax.random.PRNGKey(2 + i))
+        jax.block_until_ready(out)
+        times.append(time.time() - t0)
+    best = sorted(times)[len(times) // 2]
+    return {"raw_env_steps_per_s": num_envs * steps / best, "raw_compile_s": compile_s}
+
+
+def train_rate(env, ppo_config, calls: int) -> dict:
+    import jax
+
+    from jaxloco.ppo import make_train
+
+    trainer = make_train(ppo_config, env)
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
+    t0 = time.time()
+    compiled = trainer.train_step.lower(state).compile()
+    compile_s = time.time() - t0
+    state, m = compiled(state)  # warm-up call
+    jax.block_until_ready(state)
+    times = []
+    for _ in range(calls):
+        t0 = time.time()
+        state, m = compiled(state)
+        jax.block_until_ready(state)
+        times.append(time.time() - t0)
+    best = sorted(times)[len(times) // 2]
+    steps = trainer.steps_per_iteration * ppo_config.iterations_per_call
+    return {"train_env_steps_per_s": steps / best, "train_compile_s": compile_s,
+            "iterations_per_call": ppo_config.iterations_per_call}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--env", default="h1_flat")
+    parser.add_argument("--num-envs", type=int, nargs="+", default=[4096, 8192])
+    parser.add_argument("--raw-steps", type=int, default=100, help="env steps per raw call")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--train-calls", type=int, default=2)
+    parser.add_argument("--precision", nargs="+", default=["default"],
+                        choices=["default", "high", "highest"],
+                        help="jax_default_matmul_precision values to compare")
+    parser.add_argument("--no-train", action="store_true", help="raw env rate only")
+    parser.add_argument("overrides", nargs="*", help="config overrides, as for train.py")
+    parser.add_argument("--out", type=Path, help="also write the JSON here")
+    args = parser.parse_args()
+
+    import dataclasses
+
+    import jax
+
+    from jaxloco import config as cfglib
+    from jaxloco import experiment
+
+    device = jax.devices()[0]
+    results = []
+    for precision in args.precision:
+        jax.config.update("jax_default_matmul_precision", precision)
+        for n in args.num_envs:
+            config = cfglib.override(experiment.default_config(args.env), args.overrides)
+            ppo = dataclasses.replace(config.ppo, num_envs=n)
+            env = experiment.build_env(config)
+            row = {"env": args.env, "num_envs": n, "precision": precision,
+                   "device": device.device_kind, "platform": device.platform,
+                   "physics_iterations": config.env.physics.iterations,
+                   "physics_ls_iterations": config.env.physics.ls_iterations}
+            row.update(raw_rate(env, n, args.raw_steps, args.repeats))
+            if not args.no_train:
+                row.update(train_rate(env, ppo, args.train_calls))
+                row["train_over_raw"] = row["train_env_steps_per_s"] / row["raw_env_steps_per_s"]
+            print(json.dumps(row), flush=True)
+            results.append(row)
+    if args.out:
+        args.out.write_text(json.dumps(results, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

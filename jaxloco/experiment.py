@@ -1,0 +1,241 @@
+"""A training run: config tree, run directory, logging, checkpoints and export.
+
+``train.py`` is a thin shell over ``run``; tests call ``run`` directly with tiny configs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxloco import config as cfglib
+from jaxloco.checkpoint import Checkpointer
+from jaxloco.export import export_policy
+from jaxloco.locomotion import EnvConfig
+from jaxloco.ppo import PPOConfig, make_train
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+    """Everything outside the env and the learner."""
+
+    seed: int = 0
+    checkpoint_every: int = 50
+    """Iterations between checkpoints (rounded up to whole calls)."""
+    keep_checkpoints: int = 3
+    max_minutes: float = 0.0
+    """Stop (with a checkpoint) after this much training wall-clock; 0 means no limit."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ExperimentConfig:
+    env_name: str = "h1_flat"
+    env: EnvConfig = EnvConfig()
+    ppo: PPOConfig = PPOConfig()
+    run: RunConfig = RunConfig()
+
+
+# The preset a CPU-only machine switches to: minutes, not hours.
+CPU_PRESET = (
+    "ppo.num_envs=64", "ppo.unroll_length=16", "ppo.num_iterations=12",
+    "ppo.iterations_per_call=4", "ppo.num_minibatches=4", "ppo.num_epochs=2",
+    "run.checkpoint_every=4",
+)
+
+
+class TrainingDiverged(RuntimeError):
+    """NaN or inf in the training metrics; the last good checkpoint is kept."""
+
+
+def build_env(config: ExperimentConfig):
+    import envs
+
+    task = envs.get_task(config.env_name)
+    return task.make(config.env)
+
+
+def default_config(env_name: str) -> ExperimentConfig:
+    import envs
+
+    task = envs.get_task(env_name)
+    return task.experiment_config()
+
+
+def _write_json(path: Path, data: Any) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=True))
+    tmp.replace(path)
+
+
+def load_config(run_dir: Path) -> ExperimentConfig:
+    path = run_dir / "config.json"
+    if not path.is_file():
+        raise cfglib.ConfigError(f"{run_dir} is not a run directory: no config.json")
+    return cfglib.from_dict(ExperimentConfig, json.loads(path.read_text()))
+
+
+class _Logger:
+    """JSONL + TensorBoard + a one-line progress bar with env steps/s and ETA."""
+
+    def __init__(self, run_dir: Path, total_iterations: int, steps_per_iteration: int,
+                 quiet: bool = False):
+        self.jsonl = open(run_dir / "metrics.jsonl", "a")
+        try:
+            from tensorboardX import SummaryWriter
+            self.tb = SummaryWriter(str(run_dir / "tb"))
+        except ImportError:  # logging to TensorBoard is optional
+            self.tb = None
+        self.total, self.per_iter, self.quiet = total_iterations, steps_per_iteration, quiet
+        self.start = time.time()
+        self.start_iter: int | None = None
+
+    def log(self, iteration: int, metrics: dict[str, float], wall: float) -> None:
+        if self.start_iter is None:
+            self.start_iter = iteration - 1
+        row = {"iteration": iteration, "env_steps": iteration * self.per_iter,
+               "wall_s": wall, **metrics}
+        self.jsonl.write(json.dumps(row) + "\n")
+        if self.tb is not None:
+            for k, v in metrics.items():
+                self.tb.add_scalar(k, v, iteration * self.per_iter)
+
+    def progress(self, iteration: int, metrics: dict[str, float], sps: float) -> None:
+        if self.quiet:
+            return
+        done = iteration / self.total
+        bar = "#" * int(30 * done) + "-" * (30 - int(30 * done))
+        left = (self.total - iteration) * self.per_iter / max(sps, 1e-9)
+        msg = (f"\r[{bar}] {iteration}/{self.total} it | {sps:,.0f} env steps/s | "
+               f"ETA {left / 60:5.1f} min | return {metrics.get('episode/return', 0):7.2f} | "
+               f"len {metrics.get('episode/length_s', 0):5.1f}s | "
+               f"falls {metrics.get('episode/fall_rate', 0):.2f} | "
+               f"vel err {metrics.get('rollout/lin_vel_error', 0):.2f}")
+        sys.stdout.write(msg)
+        sys.stdout.flush()
+
+    def close(self) -> None:
+        if not self.quiet:
+            sys.stdout.write("\n")
+        self.jsonl.close()
+        if self.tb is not None:
+            self.tb.close()
+
+
+def _host_metrics(metrics: dict[str, jax.Array]) -> list[dict[str, float]]:
+    """Stacked [K] metrics of one call -> K rows of floats."""
+    arrays = {k: np.asarray(v) for k, v in metrics.items()}
+    k = len(next(iter(arrays.values())))
+    return [{name: float(a[i]) for name, a in arrays.items()} for i in range(k)]
+
+
+MILESTONES = {
+    "fall_rate<=0.02": lambda r: r.get("episode/count", 0) > 0 and r["episode/fall_rate"] <= 0.02,
+    "lin_vel_error<0.2": lambda r: r.get("rollout/lin_vel_error", 1e9) < 0.2,
+}
+
+
+def _milestones(reached: dict[str, float], row: dict[str, float], wall: float,
+                env_steps: int) -> None:
+    """Record the first wall-clock (s) and env step at which each milestone holds."""
+    for name, test in MILESTONES.items():
+        if name not in reached and test(row):
+            reached[name] = wall
+            reached[name + ":env_steps"] = env_steps
+
+
+def run(config: ExperimentConfig, run_dir: Path, resume: bool = False, quiet: bool = False,
+        on_call: Callable[[int, dict[str, float]], None] | None = None) -> dict[str, Any]:
+    """Train (or resume) a run in ``run_dir``; returns a summary dict.
+
+    Each call of the jitted step runs ``ppo.iterations_per_call`` iterations. Checkpoints
+    hold the full TrainState (networks, optimiser, normalisers, envs, rng, iteration), so a
+    resumed run on the same device continues exactly as if it had not stopped.
+    """
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    env = build_env(config)
+    trainer = make_train(config.ppo, env)
+    ckpt = Checkpointer(run_dir, keep=config.run.keep_checkpoints)
+    compile_start = time.time()
+    init = jax.jit(trainer.init)
+    state = init(jax.random.PRNGKey(config.run.seed))
+    if resume:
+        state = ckpt.restore(state)
+        print(f"resumed {run_dir} at iteration {int(state.iteration)}")
+    else:
+        _write_json(run_dir / "config.json", cfglib.to_dict(config))
+    total = config.ppo.num_iterations
+    per_call = config.ppo.iterations_per_call
+    if total % per_call:
+        raise cfglib.ConfigError(f"ppo.num_iterations ({total}) must be a multiple of "
+                                 f"ppo.iterations_per_call ({per_call})")
+    logger = _Logger(run_dir, total, trainer.steps_per_iteration, quiet)
+    iteration = int(state.iteration)
+    compiled = trainer.train_step.lower(state).compile()
+    compile_s = time.time() - compile_start
+    wall_offset = 0.0
+    if resume and (run_dir / "metrics.jsonl").is_file():
+        rows = [json.loads(l) for l in (run_dir / "metrics.jsonl").read_text().splitlines() if l]
+        rows = [r for r in rows if r["iteration"] <= iteration]
+        wall_offset = rows[-1]["wall_s"] if rows else 0.0
+        (run_dir / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    start = time.time()
+    last_ckpt = iteration
+    sps = 0.0
+    last_row: dict[str, float] = {}
+    milestones: dict[str, float] = {}
+    limit_s = config.run.max_minutes * 60
+    try:
+        while iteration < total and not (limit_s and time.time() - start > limit_s):
+            t0 = time.time()
+            state, metrics = compiled(state)
+            rows = _host_metrics(metrics)
+            dt = time.time() - t0
+            sps = per_call * trainer.steps_per_iteration / dt
+            for row in rows:
+                iteration += 1
+                bad = [k for k, v in row.items() if not math.isfinite(v)]
+                if bad:
+                    raise TrainingDiverged(
+                        f"non-finite training metrics at iteration {iteration}: {bad[:5]}; the "
+                        f"last good checkpoint (iteration {ckpt.latest_step()}) is kept in "
+                        f"{ckpt.directory}. Try a lower ppo.learning_rate or "
+                        "JAX_DEFAULT_MATMUL_PRECISION=highest.")
+                row["perf/env_steps_per_s"] = sps
+                wall = wall_offset + time.time() - start
+                logger.log(iteration, row, wall)
+                _milestones(milestones, row, wall, iteration * trainer.steps_per_iteration)
+                last_row = row
+            logger.progress(iteration, last_row, sps)
+            if on_call is not None:
+                on_call(iteration, last_row)
+            out_of_time = limit_s and time.time() - start > limit_s
+            if (iteration - last_ckpt >= config.run.checkpoint_every or iteration >= total
+                    or out_of_time):
+                ckpt.save(iteration, state)
+                last_ckpt = iteration
+    finally:
+        logger.close()
+        ckpt.close()
+    policy_path = export_policy(run_dir / "policy.npz", state.params, state.policy_norm, env,
+                                config.env_name, config.ppo.normalize_observations)
+    summary = {"iterations": iteration, "env_steps": iteration * trainer.steps_per_iteration,
+               "compile_s": compile_s, "train_s": time.time() - start,
+               "env_steps_per_s": sps, "policy": str(policy_path), "milestones": milestones,
+               "final": last_row}
+    _write_json(run_dir / "summary.json", summary)
+    try:
+        from jaxloco.plots import plot_run
+        plot_run(run_dir)
+    except Exception as err:  # a plot must never lose a finished run
+        print(f"warning: could not plot learning curves: {err}")
+    return summary

@@ -1,0 +1,59 @@
+"""Export a trained policy to ``policy.npz`` (plain numpy arrays plus a JSON 'meta' entry)."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from jaxloco.numpy_policy import FORMAT_VERSION
+
+
+def export_policy(path: str | Path, params: dict[str, Any], policy_norm: Any, env: Any,
+                  env_name: str, normalize: bool = True, extra: dict | None = None) -> Path:
+    """Write the actor, the observation normaliser and every deployment fact, atomically."""
+    from jaxloco.locomotion import POLICY_LAYOUT
+    from jaxloco.robots import h1
+
+    arrays: dict[str, np.ndarray] = {}
+    for i, layer in enumerate(params["actor"]):
+        arrays[f"actor/w{i}"] = np.asarray(layer["w"], np.float32)
+        arrays[f"actor/b{i}"] = np.asarray(layer["b"], np.float32)
+    size = arrays["actor/w0"].shape[0]
+    if normalize:
+        arrays["obs_mean"] = np.asarray(policy_norm.mean, np.float32)
+        arrays["obs_var"] = np.asarray(policy_norm.var, np.float32)
+    else:
+        arrays["obs_mean"] = np.zeros(size, np.float32)
+        arrays["obs_var"] = np.ones(size, np.float32) - 1e-8
+    arrays["log_std"] = np.asarray(params["log_std"], np.float32)
+    cfg = env.config
+    meta = {
+        "format_version": FORMAT_VERSION,
+        "env": env_name,
+        "num_layers": len(params["actor"]),
+        "activation": "elu",
+        "obs_layout": [list(x) for x in POLICY_LAYOUT],
+        "obs_clip": 10.0 if normalize else 1e30,
+        "joint_names": list(h1.JOINT_NAMES),
+        "default_pose": h1.DEFAULT_POSE.tolist(),
+        "action_scale": cfg.action_scale,
+        "kp": h1.KP.tolist(), "kd": h1.KD.tolist(), "effort_limit": h1.EFFORT_LIMIT.tolist(),
+        "ctrl_dt": cfg.ctrl_dt, "physics_dt": cfg.physics.timestep,
+        "command": "[v_x, v_y, w_z] in the yaw-aligned base frame (m/s, m/s, rad/s)",
+        "base_frame": "pelvis; joint_pos is relative to default_pose",
+        **(extra or {}),
+    }
+    arrays["meta"] = np.asarray(json.dumps(meta))
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
+    os.close(fd)
+    with open(tmp, "wb") as f:
+        np.savez(f, **arrays)
+    os.replace(tmp, path)
+    return path

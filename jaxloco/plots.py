@@ -1,0 +1,53 @@
+"""Learning-curve PNGs from a run's metrics.jsonl."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+PANELS = (
+    ("episode/return", "episode return"),
+    ("episode/length_s", "episode length (s)"),
+    ("episode/fall_rate", "fall rate"),
+    ("rollout/lin_vel_error", "lin. velocity error (m/s)"),
+    ("rollout/ang_vel_error", "yaw-rate error (rad/s)"),
+    ("perf/env_steps_per_s", "env steps/s"),
+)
+
+
+def plot_run(run_dir: str | Path, out: str | Path | None = None) -> Path:
+    """Write ``curves.png`` (return, length, falls, tracking errors, speed, reward terms)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run_dir = Path(run_dir)
+    rows = [json.loads(l) for l in (run_dir / "metrics.jsonl").read_text().splitlines() if l]
+    if not rows:
+        raise ValueError(f"{run_dir}/metrics.jsonl is empty")
+    steps = [r["env_steps"] / 1e6 for r in rows]
+    terms = sorted(k for k in rows[-1] if k.startswith("episode/reward/"))
+    fig, axes = plt.subplots(3, 3, figsize=(14, 10))
+    for ax, (key, title) in zip(axes.flat, PANELS):
+        if key in rows[-1]:
+            ax.plot(steps, [r[key] for r in rows])
+        ax.set_title(title)
+        ax.set_xlabel("env steps (M)")
+    for ax in axes.flat[len(PANELS):len(PANELS) + 1]:
+        for key in terms:
+            ax.plot(steps, [r[key] for r in rows], label=key.removeprefix("episode/reward/"))
+        ax.set_title("per-episode reward terms")
+        ax.legend(fontsize=6)
+    if "episode/terrain_level" in rows[-1]:
+        axes.flat[-2].plot(steps, [r["episode/terrain_level"] for r in rows])
+        axes.flat[-2].set_title("mean terrain level")
+    wall = [r["wall_s"] / 60 for r in rows]
+    axes.flat[-1].plot(wall, [r["episode/return"] for r in rows])
+    axes.flat[-1].set_title("return vs wall-clock")
+    axes.flat[-1].set_xlabel("minutes")
+    fig.tight_layout()
+    out = Path(out) if out else run_dir / "curves.png"
+    fig.savefig(out, dpi=80)
+    plt.close(fig)
+    return out

@@ -1,0 +1,313 @@
+"""PPO whose whole iteration (rollout, GAE, epochs x minibatches, normaliser) is one jitted graph.
+
+``make_train(config, env)`` returns a ``Trainer`` with
+
+- ``init(rng) -> TrainState``: networks, optimiser, normalisers and a batch of fresh envs;
+- ``train_step(state) -> (state, metrics)``: ``config.iterations_per_call`` iterations in one
+  ``lax.scan`` (jitted, state buffers donated), metrics stacked over those iterations;
+- ``train(rng) -> (state, metrics)``: the pure whole run, so ``jax.vmap(train)`` trains seeds.
+
+The defaults are rsl_rl's H1 rough PPO settings (REFERENCE.md section 3).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import optax
+from brax.envs.base import Env, State
+from flax import struct
+
+from jaxloco import networks as nn
+from jaxloco.autoreset import autoreset
+from jaxloco.normalizer import Normalizer
+from jaxloco.ppo import losses
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+    """PPO hyper-parameters (defaults: rsl_rl H1 rough) and batch layout."""
+
+    num_envs: int = 8192
+    """Parallel envs (the global batch over all devices)."""
+    unroll_length: int = 24
+    """Env steps per env per iteration."""
+    num_iterations: int = 1500
+    """Iterations of a whole run."""
+    iterations_per_call: int = 10
+    """Iterations fused into one jitted call (fewer host round trips)."""
+    num_epochs: int = 5
+    num_minibatches: int = 4
+    learning_rate: float = 1e-3
+    """Initial Adam learning rate."""
+    schedule: str = "adaptive"
+    """'adaptive' (KL-driven, rsl_rl) or 'fixed'."""
+    desired_kl: float = 0.01
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip: float = 0.2
+    entropy_coef: float = 0.01
+    value_coef: float = 1.0
+    clip_value_loss: bool = True
+    max_grad_norm: float = 1.0
+    normalize_advantages: bool = True
+    actor_hidden: tuple[int, ...] = (512, 256, 128)
+    critic_hidden: tuple[int, ...] = (512, 256, 128)
+    init_std: float = 1.0
+    """Initial action std (learned, state-independent)."""
+    normalize_observations: bool = True
+    asymmetric_critic: bool = True
+    """The critic reads the privileged observation; otherwise the policy's."""
+    reset_capacity: int = 0
+    """Envs reset per step on the compacted path; 0 means num_envs // 16."""
+
+
+@struct.dataclass
+class EpisodeStats:
+    """Running sums of the unfinished episode of every env ([B] arrays)."""
+
+    ret: jax.Array
+    length: jax.Array
+    terms: dict[str, jax.Array]
+
+
+@struct.dataclass
+class TrainState:
+    params: dict[str, Any]
+    opt_state: Any
+    policy_norm: Normalizer
+    critic_norm: Normalizer
+    env_state: State
+    episode: EpisodeStats
+    rng: jax.Array
+    lr: jax.Array
+    iteration: jax.Array
+
+
+@struct.dataclass
+class Transition:
+    obs: jax.Array
+    critic_obs: jax.Array
+    action: jax.Array
+    log_prob: jax.Array
+    mean: jax.Array
+    value: jax.Array
+    next_value: jax.Array
+    reward: jax.Array
+    termination: jax.Array
+    done: jax.Array
+
+
+def policy_apply(params: dict[str, Any], norm: Normalizer, obs: jax.Array,
+                 normalize: bool = True) -> jax.Array:
+    """Deterministic action (the Gaussian's mean). obs: [..., D] raw observation."""
+    x = norm.apply(obs) if normalize else obs
+    return nn.mlp_apply(params["actor"], x)
+
+
+@dataclasses.dataclass
+class Trainer:
+    config: PPOConfig
+    env: Env
+    init: Callable[[jax.Array], TrainState]
+    train_step: Callable[[TrainState], tuple[TrainState, dict[str, jax.Array]]]
+    iteration: Callable[[TrainState], tuple[TrainState, dict[str, jax.Array]]]
+    train: Callable[[jax.Array], tuple[TrainState, dict[str, jax.Array]]]
+
+    @property
+    def steps_per_iteration(self) -> int:
+        return self.config.num_envs * self.config.unroll_length
+
+
+def _split_obs(obs: Any, asymmetric: bool) -> tuple[jax.Array, jax.Array]:
+    if isinstance(obs, dict):
+        return obs["state"], obs["privileged_state"] if asymmetric else obs["state"]
+    return obs, obs
+
+
+def make_train(config: PPOConfig, env: Env, axis_name: str | None = None,
+               local_envs: int | None = None) -> Trainer:
+    """Build the PPO trainer for ``env``.
+
+    axis_name: when the iteration runs under ``shard_map`` over a device axis, the name of
+    that axis; gradients, KL and statistics are then averaged across it.
+    local_envs: envs on this device (num_envs / devices); defaults to num_envs.
+    """
+    cfg = config
+    n_envs = local_envs or cfg.num_envs
+    batch = n_envs * cfg.unroll_length
+    if batch % cfg.num_minibatches:
+        raise ValueError(f"num_envs * unroll_length = {batch} is not divisible by "
+                         f"num_minibatches = {cfg.num_minibatches}")
+    if cfg.schedule not in ("adaptive", "fixed"):
+        raise ValueError(f"ppo.schedule must be 'adaptive' or 'fixed', not {cfg.schedule!r}")
+    capacity = cfg.reset_capacity or max(1, n_envs // 16)
+    obs_sizes = env.observation_size
+    if isinstance(obs_sizes, dict):
+        policy_size = obs_sizes["state"][0]
+        critic_size = obs_sizes["privileged_state" if cfg.asymmetric_critic else "state"][0]
+    else:
+        policy_size = critic_size = obs_sizes
+    act_size = env.action_size
+    optimizer = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.scale_by_adam())
+    v_reset, v_step = jax.vmap(env.reset), jax.vmap(env.step)
+
+    def pmean(x):
+        return jax.lax.pmean(x, axis_name) if axis_name else x
+
+    def psum(x):
+        return jax.lax.psum(x, axis_name) if axis_name else x
+
+    def value_fn(params, norm, critic_obs):
+        x = norm.apply(critic_obs) if cfg.normalize_observations else critic_obs
+        return nn.mlp_apply(params["critic"], x)[..., 0]
+
+    def init(rng: jax.Array) -> TrainState:
+        k_actor, k_critic, k_env, rng = jax.random.split(rng, 4)
+        params = {
+            "actor": nn.mlp_init(k_actor, (policy_size, *cfg.actor_hidden, act_size), 0.01),
+            "critic": nn.mlp_init(k_critic, (critic_size, *cfg.critic_hidden, 1)),
+            "log_std": jnp.full((act_size,), jnp.log(cfg.init_std), jnp.float32),
+        }
+        if axis_name:
+            k_env = jax.random.fold_in(k_env, jax.lax.axis_index(axis_name))
+        env_state = v_reset(jax.random.split(k_env, n_envs))
+        zeros = jnp.zeros(n_envs)
+        episode = EpisodeStats(ret=zeros, length=zeros,
+                               terms={k: zeros for k in env_state.metrics if k.startswith("reward/")})
+        return TrainState(params=params, opt_state=optimizer.init(params),
+                          policy_norm=Normalizer.create(policy_size),
+                          critic_norm=Normalizer.create(critic_size), env_state=env_state,
+                          episode=episode, rng=rng, lr=jnp.asarray(cfg.learning_rate, jnp.float32),
+                          iteration=jnp.zeros((), jnp.int32))
+
+    def rollout(ts: TrainState, rng: jax.Array):
+        params = ts.params
+        std = jnp.exp(params["log_std"])
+
+        def one(carry, _):
+            env_state, episode, finished, rng = carry
+            rng, k_act, k_reset = jax.random.split(rng, 3)
+            obs, critic_obs = _split_obs(env_state.obs, cfg.asymmetric_critic)
+            mean = policy_apply(params, ts.policy_norm, obs, cfg.normalize_observations)
+            action = mean + std * jax.random.normal(k_act, mean.shape)
+            log_prob = nn.gaussian_log_prob(mean, params["log_std"], action)
+            value = value_fn(params, ts.critic_norm, critic_obs)
+            nxt = v_step(env_state, action)
+            _, next_critic_obs = _split_obs(nxt.obs, cfg.asymmetric_critic)
+            next_value = value_fn(params, ts.critic_norm, next_critic_obs)
+            term, done = nxt.info["termination"], nxt.done
+            # Episode bookkeeping: sums of the episodes that end at this step.
+            ret, length = episode.ret + nxt.reward, episode.length + 1
+            terms = {k: v + nxt.metrics[k] for k, v in episode.terms.items()}
+            finished = {
+                "count": finished["count"] + jnp.sum(done),
+                "falls": finished["falls"] + jnp.sum(term),
+                "return": finished["return"] + jnp.sum(done * ret),
+                "length": finished["length"] + jnp.sum(done * length),
+                "terms": {k: finished["terms"][k] + jnp.sum(done * v) for k, v in terms.items()},
+            }
+            keep = 1.0 - done
+            episode = EpisodeStats(ret=ret * keep, length=length * keep,
+                                   terms={k: v * keep for k, v in terms.items()})
+            step_metrics = {k: jnp.mean(v) for k, v in nxt.metrics.items()
+                            if not k.startswith("reward/")}
+            tr = Transition(obs=obs, critic_obs=critic_obs, action=action, log_prob=log_prob,
+                            mean=mean, value=value, next_value=next_value, reward=nxt.reward,
+                            termination=term, done=done)
+            nxt = autoreset(v_reset, nxt, k_reset, capacity)
+            return (nxt, episode, finished, rng), (tr, step_metrics)
+
+        zero = jnp.zeros(())
+        finished = {"count": zero, "falls": zero, "return": zero, "length": zero,
+                    "terms": {k: zero for k in ts.episode.terms}}
+        (env_state, episode, finished, _), (traj, step_metrics) = jax.lax.scan(
+            one, (ts.env_state, ts.episode, finished, rng), None, length=cfg.unroll_length)
+        return env_state, episode, finished, traj, step_metrics
+
+    def loss_fn(params, ts: TrainState, mb: Transition, adv: jax.Array, ret: jax.Array):
+        mean = policy_apply(params, ts.policy_norm, mb.obs, cfg.normalize_observations)
+        log_prob = nn.gaussian_log_prob(mean, params["log_std"], mb.action)
+        value = value_fn(params, ts.critic_norm, mb.critic_obs)
+        return losses.ppo_loss(log_prob, mb.log_prob, adv, value, mb.value, ret,
+                               nn.gaussian_entropy(params["log_std"]), cfg.clip,
+                               cfg.value_coef, cfg.entropy_coef, cfg.clip_value_loss)
+
+    def update(ts: TrainState, traj: Transition, rng: jax.Array):
+        adv, ret = losses.gae(traj.reward, traj.value, traj.next_value, traj.termination,
+                              traj.done, cfg.gamma, cfg.gae_lambda)
+        if cfg.normalize_advantages:
+            count = psum(jnp.asarray(adv.size, jnp.float32))
+            mu = psum(jnp.sum(adv)) / count
+            var = psum(jnp.sum(jnp.square(adv - mu))) / count
+            adv = (adv - mu) / (jnp.sqrt(var) + 1e-8)
+        flat = jax.tree.map(lambda x: x.reshape((batch,) + x.shape[2:]), (traj, adv, ret))
+        old_log_std = ts.params["log_std"]
+        grad_fn = jax.grad(loss_fn, has_aux=True)
+
+        def minibatch_step(carry, mb):
+            params, opt_state, lr = carry
+            tr, mb_adv, mb_ret = mb
+            # rsl_rl: the KL between the rollout policy and the current one sets the step size
+            # before this minibatch's step.
+            mean = policy_apply(params, ts.policy_norm, tr.obs, cfg.normalize_observations)
+            kl = pmean(jnp.mean(nn.gaussian_kl(tr.mean, old_log_std, mean, params["log_std"])))
+            if cfg.schedule == "adaptive":
+                lr = losses.adaptive_lr(lr, kl, cfg.desired_kl)
+            grads, stats = grad_fn(params, ts, tr, mb_adv, mb_ret)
+            grads = pmean(grads)
+            updates, opt_state = optimizer.update(grads, opt_state, params)
+            params = jax.tree.map(lambda p, u: p - lr * u, params, updates)
+            stats = dict(stats, kl=kl, grad_norm=optax.global_norm(grads))
+            return (params, opt_state, lr), stats
+
+        def epoch(carry, key):
+            perm = jax.random.permutation(key, batch)
+            shuffled = jax.tree.map(
+                lambda x: x[perm].reshape((cfg.num_minibatches, -1) + x.shape[1:]), flat)
+            return jax.lax.scan(minibatch_step, carry, shuffled)
+
+        (params, opt_state, lr), stats = jax.lax.scan(
+            epoch, (ts.params, ts.opt_state, ts.lr), jax.random.split(rng, cfg.num_epochs))
+        return params, opt_state, lr, jax.tree.map(jnp.mean, stats)
+
+    def iteration(ts: TrainState) -> tuple[TrainState, dict[str, jax.Array]]:
+        rng, k_roll, k_update = jax.random.split(ts.rng, 3)
+        env_state, episode, finished, traj, step_metrics = rollout(ts, k_roll)
+        params, opt_state, lr, stats = update(ts, traj, k_update)
+        policy_norm, critic_norm = ts.policy_norm, ts.critic_norm
+        if cfg.normalize_observations:
+            policy_norm = policy_norm.update(traj.obs, axis_name)
+            critic_norm = critic_norm.update(traj.critic_obs, axis_name)
+        finished = jax.tree.map(psum, finished)
+        count = jnp.maximum(finished["count"], 1.0)
+        metrics = {f"train/{k}": v for k, v in stats.items()}
+        metrics.update({
+            "train/learning_rate": lr,
+            "train/action_std": jnp.mean(jnp.exp(params["log_std"])),
+            "episode/count": finished["count"],
+            "episode/return": finished["return"] / count,
+            "episode/length_s": finished["length"] / count * env.dt,
+            "episode/fall_rate": finished["falls"] / count,
+            "rollout/reward": pmean(jnp.mean(traj.reward)),
+        })
+        metrics.update({f"episode/{k}": v / count for k, v in finished["terms"].items()})
+        metrics.update({f"rollout/{k}": pmean(jnp.mean(v)) for k, v in step_metrics.items()})
+        ts = TrainState(params=params, opt_state=opt_state, policy_norm=policy_norm,
+                        critic_norm=critic_norm, env_state=env_state, episode=episode, rng=rng,
+                        lr=lr, iteration=ts.iteration + 1)
+        return ts, metrics
+
+    def many(ts: TrainState) -> tuple[TrainState, dict[str, jax.Array]]:
+        return jax.lax.scan(lambda s, _: iteration(s), ts, None, length=cfg.iterations_per_call)
+
+    def train(rng: jax.Array) -> tuple[TrainState, dict[str, jax.Array]]:
+        ts = init(rng)
+        return jax.lax.scan(lambda s, _: iteration(s), ts, None, length=cfg.num_iterations)
+
+    return Trainer(config=cfg, env=env, init=init, iteration=iteration,
+                   train_step=jax.jit(many, donate_argnums=0) if axis_name is None else many,
+                   train=train)
