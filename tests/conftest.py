@@ -1,0 +1,23 @@
+"""Shared, module-scoped jitted functions: MJX compiles slowly on CPU, so compile once."""
+
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+@pytest.fixture(scope="session")
+def flat_env():
+    import envs  # noqa: F401  (registers the tasks)
+    from brax import envs as brax_envs
+
+    return brax_envs.get_environment("h1_flat")
+
+
+@pytest.fixture(scope="session")
+def jit_env(flat_env):
+    import jax
+
+    return jax.jit(jax.vmap(flat_env.reset)), jax.jit(jax.vmap(flat_env.step))

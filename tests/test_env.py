@@ -1,0 +1,120 @@
+"""h1_flat env contract: jitted reset/step, shapes, dtypes, finiteness, determinism, vmap."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxloco.locomotion import CRITIC_EXTRA_LAYOUT, POLICY_LAYOUT, LocoInfo
+from jaxloco.robots import h1
+
+N = 3
+
+
+@pytest.fixture(scope="module")
+def rollout(jit_env):
+    reset, step = jit_env
+    keys = jax.random.split(jax.random.PRNGKey(0), N)
+    states = [reset(keys)]
+    for t in range(6):
+        action = 0.3 * jnp.sin(jnp.arange(19) + t)[None].repeat(N, 0)
+        states.append(step(states[-1], action))
+    return states
+
+
+def test_registered_with_brax(flat_env):
+    from brax import envs as brax_envs
+
+    assert "h1_flat" in brax_envs._envs
+    assert flat_env.action_size == 19
+    assert flat_env.observation_size == {
+        "state": (sum(n for _, n in POLICY_LAYOUT),),
+        "privileged_state": (sum(n for _, n in POLICY_LAYOUT + CRITIC_EXTRA_LAYOUT),)}
+
+
+def test_shapes_dtypes_and_finite(rollout, flat_env):
+    for s in rollout:
+        assert s.obs["state"].shape == (N, 69) and s.obs["state"].dtype == jnp.float32
+        assert s.obs["privileged_state"].shape == (N, 84)
+        assert s.reward.shape == (N,) and s.done.shape == (N,)
+        assert np.all(np.isfinite(s.obs["state"])) and np.all(np.isfinite(s.reward))
+        info = s.info["loco"]
+        assert isinstance(info, LocoInfo)
+        assert info.command.shape == (N, 3) and info.last_action.shape == (N, 19)
+        assert info.step.dtype == jnp.int32
+        assert set(s.metrics) == set(flat_env.metric_names())
+    assert np.all(np.asarray(rollout[-1].info["loco"].step) == 6)
+
+
+def test_policy_observation_layout(rollout):
+    s = rollout[0]
+    obs = np.asarray(s.obs["privileged_state"][0])  # noise-free
+    # at reset: base at rest, upright, joints at the default pose, no previous action
+    np.testing.assert_allclose(obs[0:6], 0.0, atol=1e-5)
+    np.testing.assert_allclose(obs[6:9], [0, 0, -1], atol=1e-5)
+    np.testing.assert_allclose(obs[9:12], s.info["loco"].command[0], atol=1e-6)
+    np.testing.assert_allclose(obs[12:31], 0.0, atol=1e-6)
+    np.testing.assert_allclose(obs[31:69], 0.0, atol=1e-6)
+    # feet spawn 5 mm above the ground: not yet in contact, soles a few mm up
+    np.testing.assert_array_equal(obs[69:71], 0.0)
+    assert np.all((obs[71:73] > 0.0) & (obs[71:73] < 0.01))
+
+
+def test_same_key_same_trajectory(jit_env):
+    reset, step = jit_env
+    keys = jax.random.split(jax.random.PRNGKey(7), N)
+    a, b = reset(keys), reset(keys)
+    act = jnp.full((N, 19), 0.1)
+    a, b = step(a, act), step(b, act)
+    np.testing.assert_array_equal(a.obs["state"], b.obs["state"])
+    np.testing.assert_array_equal(a.reward, b.reward)
+
+
+def test_different_keys_differ(rollout):
+    cmd = np.asarray(rollout[0].info["loco"].command)
+    assert not np.allclose(cmd[0], cmd[1])
+    assert not np.allclose(rollout[0].pipeline_state.qpos[0, :2], rollout[0].pipeline_state.qpos[1, :2])
+
+
+def test_commands_in_range(flat_env, rollout):
+    c = flat_env.config.commands
+    cmd = np.asarray(rollout[0].info["loco"].command)
+    assert np.all((cmd[:, 0] >= c.lin_vel_x[0]) & (cmd[:, 0] <= c.lin_vel_x[1]))
+    assert np.all(cmd[:, 1] == 0.0)
+    assert np.all(np.abs(cmd[:, 2]) <= c.ang_vel_z[1])
+
+
+def test_pd_torques_clipped_to_effort_limits(jit_env):
+    reset, step = jit_env
+    s = reset(jax.random.split(jax.random.PRNGKey(1), N))
+    s = step(s, jnp.full((N, 19), 50.0))  # huge targets saturate every joint
+    np.testing.assert_allclose(np.abs(s.pipeline_state.ctrl[0]), h1.EFFORT_LIMIT, rtol=1e-6)
+
+
+def test_termination_and_truncation_are_separate(flat_env, jit_env):
+    reset, step = jit_env
+    s = reset(jax.random.split(jax.random.PRNGKey(2), N))
+    # env 0 one step before the time limit; env 1 dropped from 1 m below the ground threshold
+    info = s.info["loco"]
+    step_idx = info.step.at[0].set(flat_env.episode_steps - 1)
+    qpos = s.pipeline_state.qpos.at[1, 2].set(0.3)
+    s = s.replace(info={**s.info, "loco": info.replace(step=step_idx)},
+                  pipeline_state=s.pipeline_state.replace(qpos=qpos))
+    s = step(s, jnp.zeros((N, 19)))
+    trunc, term = np.asarray(s.info["truncation"]), np.asarray(s.info["termination"])
+    assert trunc[0] == 1.0 and term[0] == 0.0
+    assert term[1] == 1.0 and trunc[1] == 0.0
+    assert np.all(np.asarray(s.done) == np.maximum(trunc, term))
+    # the termination penalty (-200 * dt) is in env 1's reward and only there
+    pen = np.asarray(s.metrics["reward/termination_penalty"])
+    np.testing.assert_allclose(pen, [0.0, -4.0, 0.0], atol=1e-6)
+
+
+def test_non_finite_state_terminates_with_finite_outputs(jit_env):
+    reset, step = jit_env
+    s = reset(jax.random.split(jax.random.PRNGKey(3), N))
+    qvel = s.pipeline_state.qvel.at[2, 8].set(jnp.nan)
+    s = s.replace(pipeline_state=s.pipeline_state.replace(qvel=qvel))
+    s = step(s, jnp.zeros((N, 19)))
+    assert np.asarray(s.info["termination"])[2] == 1.0
+    assert np.all(np.isfinite(s.obs["state"])) and np.all(np.isfinite(s.reward))

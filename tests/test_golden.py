@@ -1,0 +1,59 @@
+"""Golden regression: reset + a fixed action sequence on h1_flat, every reward term compared
+with stored numbers.
+
+A change that moves these numbers on purpose regenerates them with
+
+    JAXLOCO_REGEN_GOLDEN=1 .venv/bin/python -m pytest tests/test_golden.py
+
+and the diff of tests/golden/h1_flat.json goes into the same commit, with the reason.
+Tolerance: rtol 2e-3, atol 2e-6 (float32 MJX on CPU; XLA versions reorder sums).
+"""
+
+import json
+import os
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+GOLDEN = Path(__file__).parent / "golden" / "h1_flat.json"
+STEPS = 8
+RTOL, ATOL = 2e-3, 2e-6
+
+
+def _actions():
+    # A smooth, fixed, non-trivial action pattern: every joint moves, legs more than arms.
+    t = np.arange(STEPS)[:, None]
+    j = np.arange(19)[None, :]
+    return (0.4 * np.sin(0.7 * t + 0.5 * j)).astype(np.float32)
+
+
+def _run(flat_env, jit_env):
+    reset, step = jit_env
+    state = reset(jax.random.split(jax.random.PRNGKey(42), 2))
+    rows = []
+    for a in _actions():
+        state = step(state, jnp.asarray(np.stack([a, -a])))
+        row = {k: np.asarray(v).tolist() for k, v in state.metrics.items() if k.startswith("reward/")}
+        row["total"] = np.asarray(state.reward).tolist()
+        rows.append(row)
+    return rows
+
+
+def test_golden_reward_terms(flat_env, jit_env):
+    rows = _run(flat_env, jit_env)
+    if os.environ.get("JAXLOCO_REGEN_GOLDEN"):
+        GOLDEN.parent.mkdir(exist_ok=True)
+        GOLDEN.write_text(json.dumps({"steps": rows}, indent=1))
+    expected = json.loads(GOLDEN.read_text())["steps"]
+    assert len(rows) == len(expected)
+    for t, (got, want) in enumerate(zip(rows, expected)):
+        assert set(got) == set(want), f"step {t}: reward terms changed"
+        for key in want:
+            np.testing.assert_allclose(got[key], want[key], rtol=RTOL, atol=ATOL,
+                                       err_msg=f"step {t}, {key}")
+    # the sum of the weighted terms is the total reward
+    for row in rows:
+        parts = np.sum([row[k] for k in row if k != "total"], axis=0)
+        np.testing.assert_allclose(parts, row["total"], rtol=1e-5, atol=1e-6)
