@@ -1,0 +1,71 @@
+"""Evaluate a policy on thousands of vmapped episodes:
+
+    python eval.py --env h1_flat --policy policies/h1_flat.npz [--episodes 64] [--json out.json]
+
+--policy takes a policy.npz or a run directory (its policy.npz). Prints a table per command
+and writes JSON with tracking errors, fall rate, episode length, distance and reward sums.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", default=None, help="task (default: the one the policy names)")
+    parser.add_argument("--policy", type=Path, required=True, help="policy.npz or a run dir")
+    parser.add_argument("--episodes", type=int, default=None,
+                        help="episodes per command (default 64 on GPU, 2 on CPU)")
+    parser.add_argument("--seconds", type=float, default=None,
+                        help="episode length (default: the env's, 20 s)")
+    parser.add_argument("--noise", action="store_true", help="keep observation noise on")
+    parser.add_argument("--json", type=Path, help="write the report here")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+
+    import dataclasses
+
+    import jax
+
+    import envs
+    from jaxloco import evaluate as ev
+    from jaxloco.numpy_policy import NumpyPolicy, PolicyFileError
+
+    path = args.policy / "policy.npz" if args.policy.is_dir() else args.policy
+    try:
+        policy = NumpyPolicy.load(path)
+        name = args.env or policy.meta["env"]
+        task = envs.get_task(name)
+    except (PolicyFileError, KeyError) as err:
+        print(f"error: {err.args[0] if isinstance(err, KeyError) else err}", file=sys.stderr)
+        return 2
+    if policy.meta["env"] != name:
+        print(f"note: policy was trained on {policy.meta['env']}, evaluating on {name}")
+    env_config = ev.eval_env_config(task.default_config(), noise=args.noise)
+    if args.seconds:
+        env_config = dataclasses.replace(env_config, episode_length_s=args.seconds)
+    env = task.make(env_config)
+    if env.observation_size["state"][0] != policy.weights[0][0].shape[0]:
+        print(f"error: {path} expects {policy.weights[0][0].shape[0]} observations, {name} "
+              f"gives {env.observation_size['state'][0]}", file=sys.stderr)
+        return 2
+    gpu = jax.default_backend() == "gpu"
+    per = args.episodes or (64 if gpu else 2)
+    commands = ev.command_grid()
+    print(f"evaluating {path} on {name}: {len(commands)} commands x {per} episodes of "
+          f"{env_config.episode_length_s:.0f} s on {jax.default_backend()}")
+    report = ev.evaluate(env, policy, commands, per, seed=args.seed)
+    report["policy"], report["env"] = str(path), name
+    print(ev.format_table(report))
+    if args.json:
+        args.json.write_text(json.dumps(report, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
