@@ -24,10 +24,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--run-dir", type=Path, help="where to write (default runs/ENV-TIME)")
     parser.add_argument("--resume", type=Path, metavar="RUN_DIR",
                         help="continue a run from its latest checkpoint")
+    parser.add_argument("--devices", type=int, default=None,
+                        help="train data-parallel on N devices (0: all devices of all hosts)")
+    parser.add_argument("--distributed", action="store_true",
+                        help="multi-host: start jax.distributed first (JAX_COORDINATOR_ADDRESS, "
+                        "JAX_NUM_PROCESSES, JAX_PROCESS_ID or an auto-detected cluster)")
     parser.add_argument("--print-config", action="store_true", help="print the config and exit")
     args = parser.parse_args(argv)
 
     import jax
+
+    if args.distributed:
+        from jaxloco.parallel import initialize_distributed
+
+        initialize_distributed()
+    if args.devices is not None:
+        args.overrides = [*args.overrides, f"run.devices={args.devices}"]
 
     import envs
     from jaxloco import config as cfglib
@@ -56,9 +68,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.print_config:
         print(cfglib.dumps(config))
         return 0
+    n_dev = config.run.devices or jax.device_count()
     print(f"training {config.env_name}: {config.ppo.num_envs} envs x {config.ppo.unroll_length} "
-          f"steps x {config.ppo.num_iterations} iterations on {jax.devices()[0].platform} "
-          f"-> {run_dir}")
+          f"steps x {config.ppo.num_iterations} iterations on {n_dev} "
+          f"{jax.devices()[0].platform} device(s) -> {run_dir}")
     try:
         summary = experiment.run(config, run_dir, resume=args.resume is not None)
     except (experiment.TrainingDiverged, cfglib.ConfigError) as err:

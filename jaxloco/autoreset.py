@@ -20,15 +20,16 @@ from brax.envs.base import State
 
 
 def autoreset(reset_fn: Callable[[jax.Array], State], state: State, rng: jax.Array,
-              capacity: int) -> State:
+              capacity: int, offset: jax.Array | int = 0) -> State:
     """Replace finished envs (state.done > 0) of a batched state by fresh resets.
 
     reset_fn: vmapped ``env.reset`` taking [N, 2] keys. state: batched over [B].
-    rng: one key; env i draws its reset from ``fold_in(rng, i)``, whichever path runs.
+    rng: one key; env i draws its reset from ``fold_in(rng, offset + i)``, whichever path
+    runs (offset: index of the first env in the global batch, when it is split over devices).
     """
     done = state.done > 0
     batch = done.shape[0]
-    keys = jax.vmap(lambda i: jax.random.fold_in(rng, i))(jnp.arange(batch))
+    keys = jax.vmap(lambda i: jax.random.fold_in(rng, i))(offset + jnp.arange(batch))
 
     def full(_):
         fresh = reset_fn(keys)

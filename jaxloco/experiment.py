@@ -34,6 +34,8 @@ class RunConfig:
     keep_checkpoints: int = 3
     max_minutes: float = 0.0
     """Stop (with a checkpoint) after this much training wall-clock; 0 means no limit."""
+    devices: int = 1
+    """Devices to train on, data-parallel (0: every device of every host)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -130,9 +132,16 @@ class _Logger:
             self.tb.close()
 
 
+def to_host(x: jax.Array) -> np.ndarray:
+    """Numpy copy of a replicated array, also when the mesh spans several processes."""
+    if isinstance(x, jax.Array) and not x.is_fully_addressable:
+        return np.asarray(x.addressable_data(0))
+    return np.asarray(x)
+
+
 def _host_metrics(metrics: dict[str, jax.Array]) -> list[dict[str, float]]:
     """Stacked [K] metrics of one call -> K rows of floats."""
-    arrays = {k: np.asarray(v) for k, v in metrics.items()}
+    arrays = {k: to_host(v) for k, v in metrics.items()}
     k = len(next(iter(arrays.values())))
     return [{name: float(a[i]) for name, a in arrays.items()} for i in range(k)]
 
@@ -163,14 +172,19 @@ def run(config: ExperimentConfig, run_dir: Path, resume: bool = False, quiet: bo
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     env = build_env(config)
-    trainer = make_train(config.ppo, env)
+    mesh = None
+    if config.run.devices != 1:
+        from jaxloco.parallel import data_mesh
+
+        mesh = data_mesh(config.run.devices or None)
+    trainer = make_train(config.ppo, env, mesh)
     ckpt = Checkpointer(run_dir, keep=config.run.keep_checkpoints)
     compile_start = time.time()
     init = jax.jit(trainer.init)
-    state = init(jax.random.PRNGKey(config.run.seed))
+    state = trainer.place(init(jax.random.PRNGKey(config.run.seed)))
     if resume:
         state = ckpt.restore(state)
-        print(f"resumed {run_dir} at iteration {int(state.iteration)}")
+        print(f"resumed {run_dir} at iteration {int(to_host(state.iteration))}")
     else:
         _write_json(run_dir / "config.json", cfglib.to_dict(config))
     total = config.ppo.num_iterations
@@ -179,7 +193,7 @@ def run(config: ExperimentConfig, run_dir: Path, resume: bool = False, quiet: bo
         raise cfglib.ConfigError(f"ppo.num_iterations ({total}) must be a multiple of "
                                  f"ppo.iterations_per_call ({per_call})")
     logger = _Logger(run_dir, total, trainer.steps_per_iteration, quiet)
-    iteration = int(state.iteration)
+    iteration = int(to_host(state.iteration))
     compiled = trainer.train_step.lower(state).compile()
     compile_s = time.time() - compile_start
     wall_offset = 0.0
@@ -226,7 +240,8 @@ def run(config: ExperimentConfig, run_dir: Path, resume: bool = False, quiet: bo
     finally:
         logger.close()
         ckpt.close()
-    policy_path = export_policy(run_dir / "policy.npz", state.params, state.policy_norm, env,
+    host = jax.tree.map(to_host, (state.params, state.policy_norm))
+    policy_path = export_policy(run_dir / "policy.npz", host[0], host[1], env,
                                 config.env_name, config.ppo.normalize_observations)
     summary = {"iterations": iteration, "env_steps": iteration * trainer.steps_per_iteration,
                "compile_s": compile_s, "train_s": time.time() - start,

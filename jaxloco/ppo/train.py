@@ -17,9 +17,12 @@ from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 from brax.envs.base import Env, State
 from flax import struct
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
 
 from jaxloco import networks as nn
 from jaxloco.autoreset import autoreset
@@ -116,6 +119,21 @@ class Trainer:
     train_step: Callable[[TrainState], tuple[TrainState, dict[str, jax.Array]]]
     iteration: Callable[[TrainState], tuple[TrainState, dict[str, jax.Array]]]
     train: Callable[[jax.Array], tuple[TrainState, dict[str, jax.Array]]]
+    mesh: Mesh | None = None
+
+    def place(self, state: TrainState) -> TrainState:
+        """Lay a global TrainState out over the mesh (identity without one).
+
+        Built from host copies with ``make_array_from_callback``, which also works when the
+        mesh spans several processes (each holds the same global value).
+        """
+        if self.mesh is None:
+            return state
+        host = jax.tree.map(np.asarray, state)
+        return jax.tree.map(
+            lambda x, p: jax.make_array_from_callback(
+                x.shape, NamedSharding(self.mesh, p), lambda idx, x=x: x[idx]),
+            host, state_specs(state))
 
     @property
     def steps_per_iteration(self) -> int:
@@ -128,16 +146,26 @@ def _split_obs(obs: Any, asymmetric: bool) -> tuple[jax.Array, jax.Array]:
     return obs, obs
 
 
-def make_train(config: PPOConfig, env: Env, axis_name: str | None = None,
-               local_envs: int | None = None) -> Trainer:
+DATA_AXIS = "data"
+
+
+def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer:
     """Build the PPO trainer for ``env``.
 
-    axis_name: when the iteration runs under ``shard_map`` over a device axis, the name of
-    that axis; gradients, KL and statistics are then averaged across it.
-    local_envs: envs on this device (num_envs / devices); defaults to num_envs.
+    mesh: a device mesh with one axis named "data" (``jaxloco.parallel.data_mesh``). The
+    envs and their rollouts are split across it, networks, optimiser and normalisers are
+    replicated, and gradients, KL, advantage and observation statistics are averaged over it,
+    so the learner sees the same global batch on any number of devices. Random draws are
+    made for the global batch and sliced per device, so a run on D devices follows the
+    1-device run up to floating-point reduction order. None: one device, no collectives.
     """
     cfg = config
-    n_envs = local_envs or cfg.num_envs
+    devices = mesh.shape[DATA_AXIS] if mesh is not None else 1
+    axis_name = DATA_AXIS if mesh is not None else None
+    if cfg.num_envs % devices:
+        raise ValueError(f"ppo.num_envs = {cfg.num_envs} is not divisible by the "
+                         f"{devices} devices of the mesh")
+    n_envs = cfg.num_envs // devices
     batch = n_envs * cfg.unroll_length
     if batch % cfg.num_minibatches:
         raise ValueError(f"num_envs * unroll_length = {batch} is not divisible by "
@@ -161,6 +189,14 @@ def make_train(config: PPOConfig, env: Env, axis_name: str | None = None,
     def psum(x):
         return jax.lax.psum(x, axis_name) if axis_name else x
 
+    def env_offset():
+        """Index of this device's first env in the global batch."""
+        return jax.lax.axis_index(axis_name) * n_envs if axis_name else 0
+
+    def local_slice(x):
+        """This device's rows of a global [num_envs, ...] array."""
+        return jax.lax.dynamic_slice_in_dim(x, env_offset(), n_envs) if axis_name else x
+
     def value_fn(params, norm, critic_obs):
         x = norm.apply(critic_obs) if cfg.normalize_observations else critic_obs
         return nn.mlp_apply(params["critic"], x)[..., 0]
@@ -172,10 +208,8 @@ def make_train(config: PPOConfig, env: Env, axis_name: str | None = None,
             "critic": nn.mlp_init(k_critic, (critic_size, *cfg.critic_hidden, 1)),
             "log_std": jnp.full((act_size,), jnp.log(cfg.init_std), jnp.float32),
         }
-        if axis_name:
-            k_env = jax.random.fold_in(k_env, jax.lax.axis_index(axis_name))
-        env_state = v_reset(jax.random.split(k_env, n_envs))
-        zeros = jnp.zeros(n_envs)
+        env_state = v_reset(jax.random.split(k_env, cfg.num_envs))
+        zeros = jnp.zeros(cfg.num_envs)
         episode = EpisodeStats(ret=zeros, length=zeros,
                                terms={k: zeros for k in env_state.metrics if k.startswith("reward/")})
         return TrainState(params=params, opt_state=optimizer.init(params),
@@ -193,7 +227,8 @@ def make_train(config: PPOConfig, env: Env, axis_name: str | None = None,
             rng, k_act, k_reset = jax.random.split(rng, 3)
             obs, critic_obs = _split_obs(env_state.obs, cfg.asymmetric_critic)
             mean = policy_apply(params, ts.policy_norm, obs, cfg.normalize_observations)
-            action = mean + std * jax.random.normal(k_act, mean.shape)
+            noise = local_slice(jax.random.normal(k_act, (cfg.num_envs, act_size)))
+            action = mean + std * noise
             log_prob = nn.gaussian_log_prob(mean, params["log_std"], action)
             value = value_fn(params, ts.critic_norm, critic_obs)
             nxt = v_step(env_state, action)
@@ -218,7 +253,7 @@ def make_train(config: PPOConfig, env: Env, axis_name: str | None = None,
             tr = Transition(obs=obs, critic_obs=critic_obs, action=action, log_prob=log_prob,
                             mean=mean, value=value, next_value=next_value, reward=nxt.reward,
                             termination=term, done=done)
-            nxt = autoreset(v_reset, nxt, k_reset, capacity)
+            nxt = autoreset(v_reset, nxt, k_reset, capacity, offset=env_offset())
             return (nxt, episode, finished, rng), (tr, step_metrics)
 
         zero = jnp.zeros(())
@@ -292,10 +327,11 @@ def make_train(config: PPOConfig, env: Env, axis_name: str | None = None,
             "episode/return": finished["return"] / count,
             "episode/length_s": finished["length"] / count * env.dt,
             "episode/fall_rate": finished["falls"] / count,
-            "rollout/reward": pmean(jnp.mean(traj.reward)),
+            "rollout/reward": jnp.mean(traj.reward),
         })
         metrics.update({f"episode/{k}": v / count for k, v in finished["terms"].items()})
-        metrics.update({f"rollout/{k}": pmean(jnp.mean(v)) for k, v in step_metrics.items()})
+        metrics.update({f"rollout/{k}": jnp.mean(v) for k, v in step_metrics.items()})
+        metrics = jax.tree.map(pmean, metrics)  # identical on every device
         ts = TrainState(params=params, opt_state=opt_state, policy_norm=policy_norm,
                         critic_norm=critic_norm, env_state=env_state, episode=episode, rng=rng,
                         lr=lr, iteration=ts.iteration + 1)
@@ -308,6 +344,26 @@ def make_train(config: PPOConfig, env: Env, axis_name: str | None = None,
         ts = init(rng)
         return jax.lax.scan(lambda s, _: iteration(s), ts, None, length=cfg.num_iterations)
 
-    return Trainer(config=cfg, env=env, init=init, iteration=iteration,
-                   train_step=jax.jit(many, donate_argnums=0) if axis_name is None else many,
-                   train=train)
+    if mesh is None:
+        return Trainer(config=cfg, env=env, init=init, iteration=iteration,
+                       train_step=jax.jit(many, donate_argnums=0), train=train)
+    specs = state_specs(jax.eval_shape(init, jax.random.PRNGKey(0)))
+    sharded = jax.shard_map(many, mesh=mesh, in_specs=(specs,), out_specs=(specs, P()),
+                            check_vma=False)
+    # Explicit shardings: XLA would otherwise mark the zero-size leaves of MJX data as
+    # replicated on output, and the next call's inputs would no longer match.
+    shardings = jax.tree.map(lambda p: NamedSharding(mesh, p), specs)
+    step = jax.jit(sharded, in_shardings=(shardings,),
+                   out_shardings=(shardings, NamedSharding(mesh, P())), donate_argnums=0)
+    return Trainer(config=cfg, env=env, init=init, iteration=iteration, train_step=step,
+                   train=train, mesh=mesh)
+
+
+def state_specs(state: TrainState) -> TrainState:
+    """PartitionSpecs of a TrainState: per-env leaves split over "data", the rest replicated."""
+    spec = lambda tree, p: jax.tree.map(lambda _: p, tree)
+    return state.replace(
+        params=spec(state.params, P()), opt_state=spec(state.opt_state, P()),
+        policy_norm=spec(state.policy_norm, P()), critic_norm=spec(state.critic_norm, P()),
+        env_state=spec(state.env_state, P(DATA_AXIS)), episode=spec(state.episode, P(DATA_AXIS)),
+        rng=P(), lr=P(), iteration=P())

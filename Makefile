@@ -1,0 +1,30 @@
+# Two commands on a fresh machine: `make train` and `make test`. Each creates the local venv
+# and installs jaxloco into it the first time (skipped once done), then runs.
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+ENV ?= h1_flat
+ARGS ?=
+
+.PHONY: train test eval bench clean
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test]'
+	touch $@
+
+train: $(VENV)/.installed
+	$(PY) train.py --env $(ENV) $(ARGS)
+
+test: $(VENV)/.installed
+	$(PY) -m pytest -q -p no:warnings tests
+
+eval: $(VENV)/.installed
+	$(PY) eval.py --env $(ENV) --policy policies/$(ENV).npz $(ARGS)
+
+bench: $(VENV)/.installed
+	$(PY) bench/throughput.py --env $(ENV) $(ARGS)
+
+clean:
+	rm -rf $(VENV) *.egg-info

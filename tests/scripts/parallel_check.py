@@ -1,0 +1,68 @@
+"""Run by tests/test_parallel.py in a fresh process with 4 host CPU devices.
+
+1. The same global batch on 1 and on 4 devices gives the same training (num_minibatches=1,
+   so every gradient is over the whole batch and only summation order differs).
+2. A checkpoint written by the 4-device run resumes on 2 devices and on 1.
+Prints one JSON line of the largest differences.
+"""
+
+import json
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=4")
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+from jaxloco import config as cfglib  # noqa: E402
+from jaxloco import experiment  # noqa: E402
+
+TINY = ("ppo.num_envs=8", "ppo.unroll_length=4", "ppo.num_minibatches=1", "ppo.num_epochs=2",
+        "ppo.actor_hidden=(32,16)", "ppo.critic_hidden=(32,16)", "run.checkpoint_every=2",
+        "ppo.iterations_per_call=2")
+
+
+def rows(run_dir):
+    return [json.loads(l) for l in (run_dir / "metrics.jsonl").read_text().splitlines()]
+
+
+def max_diff(a, b):
+    keys = [k for k in a[0] if k.startswith(("train/", "episode/", "rollout/"))
+            and k != "train/grad_norm"]
+    return max(abs(ra[k] - rb[k]) / (1e-3 + abs(ra[k])) for ra, rb in zip(a, b) for k in keys)
+
+
+def weights_diff(pa, pb):
+    a, b = np.load(pa), np.load(pb)
+    return max(float(np.max(np.abs(a[k] - b[k]))) for k in a.files if k.startswith("actor/"))
+
+
+def main(out: Path):
+    assert jax.device_count() == 4, jax.devices()
+    base = cfglib.override(experiment.default_config("h1_flat"), TINY)
+    runs = {}
+    for devices in (1, 4):
+        cfg = cfglib.override(base, [f"run.devices={devices}", "ppo.num_iterations=4"])
+        runs[devices] = out / f"d{devices}"
+        experiment.run(cfg, runs[devices], quiet=True)
+    # 4-device checkpoint at iteration 2 (copied), resumed on 2 devices to iteration 4.
+    half = out / "half"
+    cfg = cfglib.override(base, ["run.devices=4", "ppo.num_iterations=2"])
+    experiment.run(cfg, half, quiet=True)
+    cfg = cfglib.override(experiment.load_config(half), ["run.devices=2", "ppo.num_iterations=4"])
+    experiment.run(cfg, half, resume=True, quiet=True)
+    result = {
+        "rel_metric_diff_1_vs_4": max_diff(rows(runs[1]), rows(runs[4])),
+        "weight_diff_1_vs_4": weights_diff(runs[1] / "policy.npz", runs[4] / "policy.npz"),
+        "rel_metric_diff_4_vs_4to2": max_diff(rows(runs[4]), rows(half)),
+        "weight_diff_4_vs_4to2": weights_diff(runs[4] / "policy.npz", half / "policy.npz"),
+        "iterations_resumed": [r["iteration"] for r in rows(half)],
+    }
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main(Path(sys.argv[1]))
