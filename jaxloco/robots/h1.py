@@ -96,11 +96,21 @@ class PhysicsConfig:
     ls_iterations: int = 4
     """Line-search iterations per solver iteration."""
     foot_friction: float = 1.0
-    """Sliding friction of the foot capsules (the ground uses the max of the pair)."""
+    """Sliding friction of the foot capsules (a contact uses the max of the pair)."""
+    ground_friction: float = 1.0
+    """Sliding friction of the ground; set it to the low end of a randomised foot friction
+    range so that the foot's draw decides."""
+    joint_frictionloss: float = 0.0
+    """Dry friction of every actuated joint, N m (MJX needs it non-zero in the model for a
+    randomised scale to take effect: it fixes the constraint layout)."""
 
 
-def build_spec(physics: PhysicsConfig = PhysicsConfig(), *, visual: bool = False) -> mujoco.MjSpec:
-    """Menagerie's H1 turned into a training model with a ground plane.
+def build_spec(physics: PhysicsConfig = PhysicsConfig(), *, visual: bool = False,
+               hfield: tuple[np.ndarray, list[float], list[float]] | None = None) -> mujoco.MjSpec:
+    """Menagerie's H1 turned into a training model with a ground plane (or a height field).
+
+    hfield: (normalised heights [rows, cols], size, geom pos), as from
+    ``jaxloco.terrain.Terrain.mujoco_hfield``; the ground geom is then that height field.
 
     - visual meshes and mesh assets dropped (unless ``visual``, kept for rendering);
     - only the six foot capsules collide, and only with the ground;
@@ -133,8 +143,19 @@ def build_spec(physics: PhysicsConfig = PhysicsConfig(), *, visual: bool = False
         spec.body(body).add_site(name=body.replace("_ankle_link", "_foot"), pos=list(FOOT_SITE_POS))
     for name, limit in zip(JOINT_NAMES, EFFORT_LIMIT):
         spec.actuator(name).ctrlrange = [-float(limit), float(limit)]
-    spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
-                            contype=1, conaffinity=0, rgba=[0.8, 0.8, 0.8, 1])
+    ground = dict(name="floor", contype=1, conaffinity=0, rgba=[0.8, 0.8, 0.8, 1],
+                  friction=[physics.ground_friction, 0.005, 0.0001])
+    if hfield is None:
+        spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05], **ground)
+    else:
+        data, size, pos = hfield
+        spec.add_hfield(name="terrain", size=list(size), nrow=data.shape[0], ncol=data.shape[1],
+                        userdata=np.asarray(data, np.float32).ravel().tolist())
+        spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname="terrain",
+                                pos=list(pos), **ground)
+    if physics.joint_frictionloss > 0:
+        for name in JOINT_NAMES:
+            spec.joint(name).frictionloss = physics.joint_frictionloss
     opt = spec.option
     opt.timestep = physics.timestep
     opt.solver = mujoco.mjtSolver.mjSOL_NEWTON
