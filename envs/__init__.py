@@ -1,8 +1,8 @@
 """Task definitions. Importing this package registers every task with ``brax.envs``."""
 
-from envs import h1_flat  # noqa: F401  (registers h1_flat)
+from envs import h1_flat, h1_rough  # noqa: F401  (registers the tasks)
 
-TASKS = {"h1_flat": h1_flat}
+TASKS = {"h1_flat": h1_flat, "h1_rough": h1_rough}
 
 
 def get_task(name: str):

@@ -19,11 +19,13 @@ import jax.numpy as jnp
 from brax.envs.base import State
 
 
-def autoreset(reset_fn: Callable[[jax.Array], State], state: State, rng: jax.Array,
+def autoreset(reset_fn: Callable[[State, jax.Array], State], state: State, rng: jax.Array,
               capacity: int, offset: jax.Array | int = 0) -> State:
     """Replace finished envs (state.done > 0) of a batched state by fresh resets.
 
-    reset_fn: vmapped ``env.reset`` taking [N, 2] keys. state: batched over [B].
+    reset_fn: vmapped ``(old_state, key) -> new_state`` (``env.reset_from``, which may carry
+    curricula over from the finished episode, or ``env.reset`` ignoring the old state).
+    state: batched over [B].
     rng: one key; env i draws its reset from ``fold_in(rng, offset + i)``, whichever path
     runs (offset: index of the first env in the global batch, when it is split over devices).
     """
@@ -32,7 +34,7 @@ def autoreset(reset_fn: Callable[[jax.Array], State], state: State, rng: jax.Arr
     keys = jax.vmap(lambda i: jax.random.fold_in(rng, i))(offset + jnp.arange(batch))
 
     def full(_):
-        fresh = reset_fn(keys)
+        fresh = reset_fn(state, keys)
         pick = lambda s, f: jnp.where(done.reshape((-1,) + (1,) * (s.ndim - 1)), f, s)
         return jax.tree.map(pick, state, fresh)
 
@@ -41,7 +43,8 @@ def autoreset(reset_fn: Callable[[jax.Array], State], state: State, rng: jax.Arr
 
     def compact(_):
         idx = jnp.nonzero(done, size=capacity, fill_value=batch)[0]
-        fresh = reset_fn(keys[jnp.minimum(idx, batch - 1)])
+        safe = jnp.minimum(idx, batch - 1)
+        fresh = reset_fn(jax.tree.map(lambda x: x[safe], state), keys[safe])
         return jax.tree.map(lambda s, f: s.at[idx].set(f, mode="drop"), state, fresh)
 
     return jax.lax.cond(jnp.sum(done) > capacity, full, compact, None)

@@ -16,7 +16,6 @@ from jaxloco.numpy_policy import FORMAT_VERSION
 def export_policy(path: str | Path, params: dict[str, Any], policy_norm: Any, env: Any,
                   env_name: str, normalize: bool = True, extra: dict | None = None) -> Path:
     """Write the actor, the observation normaliser and every deployment fact, atomically."""
-    from jaxloco.locomotion import POLICY_LAYOUT
     from jaxloco.robots import h1
 
     arrays: dict[str, np.ndarray] = {}
@@ -37,7 +36,7 @@ def export_policy(path: str | Path, params: dict[str, Any], policy_norm: Any, en
         "env": env_name,
         "num_layers": len(params["actor"]),
         "activation": "elu",
-        "obs_layout": [list(x) for x in POLICY_LAYOUT],
+        "obs_layout": [list(x) for x in env.policy_layout],
         "obs_clip": 10.0 if normalize else 1e30,
         "joint_names": list(h1.JOINT_NAMES),
         "default_pose": h1.DEFAULT_POSE.tolist(),

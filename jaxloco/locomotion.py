@@ -22,8 +22,11 @@ from brax.envs.base import Env, State
 from flax import struct
 from mujoco import mjx
 
+from jaxloco import curriculum
 from jaxloco import math as jmath
+from jaxloco import randomization as dr
 from jaxloco import rewards as R
+from jaxloco import terrain as T
 from jaxloco.robots import h1
 
 # --------------------------------------------------------------------------- config
@@ -115,6 +118,34 @@ class ResetConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class CurriculumConfig:
+    """Terrain-level and command curricula, applied per env at its reset."""
+
+    terrain: bool = True
+    """Move envs up/down terrain levels by distance walked (only with terrain)."""
+    max_init_level: int = 5
+    """First episodes start on a level drawn from 0..max_init_level."""
+    command: bool = False
+    """Widen each env's v_x range when its tracking was good."""
+    command_threshold: float = 0.8
+    """Mean track_lin_vel_xy_exp over the episode (fraction of its max) that widens."""
+    command_step: float = 0.5
+    command_limit: float = 2.0
+
+
+@dataclasses.dataclass(frozen=True)
+class HeightScanConfig:
+    enabled: bool = False
+    """Append the height scan to the policy observation."""
+    size: tuple[float, float] = (1.6, 1.0)
+    resolution: float = 0.1
+    offset: float = 0.5
+    """value = base_z - ground_z - offset (Isaac Lab)."""
+    noise: float = 0.1
+    clip: float = 1.0
+
+
+@dataclasses.dataclass(frozen=True)
 class EnvConfig:
     """Everything a velocity-tracking task is made of."""
 
@@ -131,6 +162,14 @@ class EnvConfig:
     rewards: RewardConfig = RewardConfig()
     termination: TerminationConfig = TerminationConfig()
     reset: ResetConfig = ResetConfig()
+    terrain_enabled: bool = False
+    """Height-field terrain (``terrain``) instead of a plane."""
+    terrain: T.TerrainConfig = T.TerrainConfig()
+    height_scan: HeightScanConfig = HeightScanConfig()
+    curriculum: CurriculumConfig = CurriculumConfig()
+    randomization_enabled: bool = False
+    """Per-episode domain randomisation (``randomization``), drawn at every reset."""
+    randomization: dr.RandomizationConfig = dr.RandomizationConfig()
 
 
 # --------------------------------------------------------------------------- state
@@ -150,6 +189,13 @@ class LocoInfo:
     feet_contact_time: jax.Array  # [2] s on the ground of the current stance
     step: jax.Array               # [] int32 policy steps since reset
     origin: jax.Array             # [3] where the episode started (terrain origin)
+    terrain_level: jax.Array      # [] int32 row of the tile (difficulty)
+    terrain_type: jax.Array       # [] int32 column of the tile
+    command_range_x: jax.Array    # [2] this env's v_x range (command curriculum)
+    track_sum: jax.Array          # [] sum of track_lin_vel_xy_exp over the episode
+    action_history: jax.Array     # [D + 1, A] latest actions, newest first (action delay)
+    push_time_left: jax.Array     # [] s until the next push
+    rand: dr.Randomization        # this episode's domain randomisation draws
 
 
 POLICY_LAYOUT: tuple[tuple[str, int], ...] = (
@@ -164,6 +210,12 @@ CRITIC_EXTRA_LAYOUT: tuple[tuple[str, int], ...] = (
     ("feet_contact_time", 2), ("base_height", 1),
 )
 """Privileged terms appended, noise-free, to the clean policy observation for the critic."""
+
+
+_NO_RANDOMIZATION = dr.RandomizationConfig(
+    friction_enabled=False, added_base_mass_enabled=False, base_com_enabled=False,
+    link_mass_scale_enabled=False, gains_enabled=False, joint_dynamics_enabled=False,
+    joint_offset_enabled=False, action_delay_enabled=False, push_enabled=False)
 
 
 def _lowest_point_fn(model: mujoco.MjModel, geoms: np.ndarray):
@@ -188,11 +240,13 @@ def _lowest_point_fn(model: mujoco.MjModel, geoms: np.ndarray):
 
 
 class LocomotionEnv(Env):
-    """H1 velocity tracking on flat ground; subclasses add terrain and randomisation."""
+    """H1 velocity tracking on a plane or a procedural height field."""
 
     def __init__(self, config: EnvConfig = EnvConfig(), *, visual: bool = False):
         self.config = config
-        spec = h1.build_spec(config.physics, visual=visual)
+        self.terrain = T.generate(config.terrain) if config.terrain_enabled else None
+        hfield = self.terrain.mujoco_hfield() if self.terrain is not None else None
+        spec = h1.build_spec(config.physics, visual=visual, hfield=hfield)
         self.mj_model = spec.compile()
         self.ids = h1.robot_ids(self.mj_model)
         if not np.array_equal(self.ids.actuator, np.arange(len(h1.JOINT_NAMES))):
@@ -210,12 +264,23 @@ class LocomotionEnv(Env):
         self._foot_geom_ids = self.ids.foot_geoms  # [2, 3]
         self._base_rootid = int(self.mj_model.body_rootid[self.ids.base_body])
         self._masks = {g: jnp.asarray(self.ids.group_mask(g)) for g in h1.GROUPS}
+        self._scan = jnp.asarray(T.scan_offsets(config.height_scan.size,
+                                                config.height_scan.resolution))
+        self.policy_layout = POLICY_LAYOUT + (
+            (("height_scan", self._scan.shape[0]),) if config.height_scan.enabled else ())
+        if self.terrain is not None:
+            self._heights = jnp.asarray(self.terrain.heights)
+            self._origins = jnp.asarray(self.terrain.origins)
+            self._col_types = jnp.asarray(self.terrain.types)
+        self._delay = (config.randomization.action_delay
+                       if config.randomization_enabled and config.randomization.action_delay_enabled
+                       else 0)
 
     # ----------------------------------------------------------------- Brax contract
 
     @property
     def observation_size(self) -> dict[str, tuple[int, ...]]:
-        policy = sum(n for _, n in POLICY_LAYOUT)
+        policy = sum(n for _, n in self.policy_layout)
         critic = policy + sum(n for _, n in CRITIC_EXTRA_LAYOUT)
         return {"state": (policy,), "privileged_state": (critic,)}
 
@@ -232,26 +297,66 @@ class LocomotionEnv(Env):
         return self.config.ctrl_dt
 
     def reset(self, rng: jax.Array) -> State:
-        """A fresh episode: new initial state, new command. rng: [2] key."""
+        """A fresh episode: new initial state, command and randomisation. rng: [2] key."""
         cfg = self.config
-        rng, k_xy, k_yaw, k_q, k_cmd = jax.random.split(rng, 5)
+        rng, k_level, k_type = jax.random.split(rng, 3)
+        level = jax.random.randint(k_level, (), 0, cfg.curriculum.max_init_level + 1)
+        n_levels, n_cols = cfg.terrain.num_levels, cfg.terrain.num_cols
+        level = jnp.minimum(level, n_levels - 1).astype(jnp.int32)
+        kind = jax.random.randint(k_type, (), 0, n_cols).astype(jnp.int32)
+        return self._reset(rng, level, kind, jnp.asarray(cfg.commands.lin_vel_x, jnp.float32))
+
+    def reset_from(self, state: State, rng: jax.Array) -> State:
+        """The next episode of an env whose episode ended in ``state``: a fresh reset, with
+        the curricula moved on from how that episode went (terrain type kept)."""
+        cfg = self.config
+        info: LocoInfo = state.info["loco"]
+        k_level, rng = jax.random.split(rng)
+        level, cmd_range = info.terrain_level, info.command_range_x
+        if self.terrain is not None and cfg.curriculum.terrain:
+            distance = jnp.linalg.norm(state.pipeline_state.qpos[:2] - info.origin[:2])
+            level = curriculum.terrain_level(level, distance, info.command[:2],
+                                             cfg.episode_length_s, cfg.terrain.tile_size,
+                                             cfg.terrain.num_levels, k_level)
+        if cfg.curriculum.command:
+            tracking = info.track_sum / jnp.maximum(info.step, 1)
+            cmd_range = curriculum.command_range(cmd_range, tracking,
+                                                 cfg.curriculum.command_threshold,
+                                                 cfg.curriculum.command_step,
+                                                 cfg.curriculum.command_limit)
+        return self._reset(rng, level, info.terrain_type, cmd_range)
+
+    def _reset(self, rng: jax.Array, level: jax.Array, kind: jax.Array,
+               cmd_range: jax.Array) -> State:
+        cfg = self.config
+        rng, k_xy, k_yaw, k_q, k_cmd, k_rand, k_push = jax.random.split(rng, 7)
         xy = jax.random.uniform(k_xy, (2,), minval=-cfg.reset.pos_xy, maxval=cfg.reset.pos_xy)
         yaw = jax.random.uniform(k_yaw, (), minval=-cfg.reset.yaw, maxval=cfg.reset.yaw)
-        origin = jnp.zeros(3)
+        origin = self._origins[level, kind] if self.terrain is not None else jnp.zeros(3)
+        spawn_xy = origin[:2] + xy
+        # Stand on the highest ground under a small cross around the spawn point (the feet).
+        cross = jnp.array([[0, 0], [0.25, 0], [-0.25, 0], [0, 0.25], [0, -0.25]])
+        ground = jnp.max(self._ground_height(spawn_xy + cross))
         q = jnp.asarray(h1.DEFAULT_POSE) + jax.random.uniform(
             k_q, (self.action_size,), minval=-cfg.reset.joint_pos_noise,
             maxval=cfg.reset.joint_pos_noise)
         qpos = jnp.asarray(self.mj_model.qpos0, dtype=jnp.float32)
-        qpos = qpos.at[0:2].set(origin[:2] + xy).at[2].set(origin[2] + self.spawn_height)
+        qpos = qpos.at[0:2].set(spawn_xy).at[2].set(ground + self.spawn_height)
         qpos = qpos.at[3:7].set(jmath.yaw_quat(yaw)).at[self.ids.qpos_adr].set(q)
+        rand = dr.sample(cfg.randomization if cfg.randomization_enabled
+                         else _NO_RANDOMIZATION, k_rand, self.mj_model.nbody, self.action_size)
         data = self._data0.replace(qpos=qpos, qvel=jnp.zeros(self.mj_model.nv))
-        data = mjx.forward(self.mjx_model, data)
-        command, heading, standing = self._sample_command(k_cmd)
+        data = mjx.forward(self._model(rand), data)
+        command, heading, standing = self._sample_command(k_cmd, cmd_range)
         info = LocoInfo(
             rng=rng, command=command, heading=heading, standing=standing,
             command_time_left=jnp.asarray(cfg.commands.resample_time, jnp.float32),
             last_action=jnp.zeros(self.action_size), feet_air_time=jnp.zeros(2),
-            feet_contact_time=jnp.zeros(2), step=jnp.zeros((), jnp.int32), origin=origin)
+            feet_contact_time=jnp.zeros(2), step=jnp.zeros((), jnp.int32), origin=origin,
+            terrain_level=level.astype(jnp.int32), terrain_type=kind.astype(jnp.int32),
+            command_range_x=cmd_range, track_sum=jnp.zeros(()),
+            action_history=jnp.zeros((self._delay + 1, self.action_size)),
+            push_time_left=self._push_interval(k_push), rand=rand)
         info = info.replace(command=self._heading_command(info, data))
         obs, _ = self._observe(data, info, noise_key=None)
         zero = jnp.zeros(())
@@ -263,8 +368,11 @@ class LocomotionEnv(Env):
         """One policy step (``n_substeps`` physics steps). action: [A]."""
         cfg = self.config
         info: LocoInfo = state.info["loco"]
-        data = self._actuate(state.pipeline_state, action)
-        rng, k_noise, k_cmd = jax.random.split(info.rng, 3)
+        rng, k_noise, k_cmd, k_push, k_push_t = jax.random.split(info.rng, 5)
+        history = jnp.concatenate([action[None], info.action_history[:-1]])
+        applied = history[info.rand.action_delay]
+        data = self._push(state.pipeline_state, info, k_push)
+        data = self._actuate(data, applied, info.rand)
         quantities = self._quantities(data)
         contact = quantities["feet_contact"]
         air = jnp.where(contact, 0.0, info.feet_air_time + cfg.ctrl_dt)
@@ -277,11 +385,15 @@ class LocomotionEnv(Env):
 
         # Command bookkeeping for the next step: resample when the timer runs out.
         time_left = info.command_time_left - cfg.ctrl_dt
-        new_cmd, new_heading, new_standing = self._sample_command(k_cmd)
+        new_cmd, new_heading, new_standing = self._sample_command(k_cmd, info.command_range_x)
         resample = time_left <= 0.0
+        pushed = info.push_time_left <= 0.0
         info = info.replace(
             rng=rng, last_action=action, feet_air_time=air, feet_contact_time=stance,
-            step=info.step + 1,
+            step=info.step + 1, action_history=history,
+            track_sum=info.track_sum + terms["track_lin_vel_xy_exp"],
+            push_time_left=jnp.where(pushed, self._push_interval(k_push_t),
+                                     info.push_time_left - cfg.ctrl_dt),
             command=jnp.where(resample, new_cmd, info.command),
             heading=jnp.where(resample, new_heading, info.heading),
             standing=jnp.where(resample, new_standing, info.standing),
@@ -301,10 +413,52 @@ class LocomotionEnv(Env):
 
     # ----------------------------------------------------------------- physics
 
-    def _actuate(self, data: mjx.Data, action: jax.Array) -> mjx.Data:
-        model = self.mjx_model
+    def _model(self, rand: dr.Randomization) -> mjx.Model:
+        """This env's model: the shared one with its randomised fields written in."""
+        if not self.config.randomization_enabled:
+            return self.mjx_model
+        m, ids, cfg = self.mjx_model, self.ids, self.config.randomization
+        fields = {}
+        if cfg.friction_enabled:
+            fields["geom_friction"] = m.geom_friction.at[ids.foot_geoms.ravel(), 0].set(
+                rand.friction)
+        mass = m.body_mass * rand.link_mass_scale
+        inertia = m.body_inertia * rand.link_mass_scale[:, None]
+        base = ids.base_body
+        base_mass = jnp.maximum(m.body_mass[base] + rand.added_base_mass, 1.0)
+        mass = mass.at[base].set(base_mass)
+        inertia = inertia.at[base].set(m.body_inertia[base] * base_mass / m.body_mass[base])
+        fields["body_mass"], fields["body_inertia"] = mass, inertia
+        fields["body_ipos"] = m.body_ipos.at[base].add(rand.base_com)
+        vadr = ids.qvel_adr
+        fields["dof_frictionloss"] = m.dof_frictionloss.at[vadr].multiply(rand.joint_friction_scale)
+        fields["dof_damping"] = m.dof_damping.at[vadr].multiply(rand.joint_damping_scale)
+        fields["dof_armature"] = m.dof_armature.at[vadr].multiply(rand.armature_scale)
+        return m.replace(**fields)
+
+    def _push_interval(self, rng: jax.Array) -> jax.Array:
+        lo, hi = self.config.randomization.push_interval_s
+        return jax.random.uniform(rng, (), minval=lo, maxval=hi)
+
+    def _push(self, data: mjx.Data, info: LocoInfo, rng: jax.Array) -> mjx.Data:
+        """Every few seconds, kick the base: a random planar velocity change."""
+        cfg = self.config.randomization
+        if not (self.config.randomization_enabled and cfg.push_enabled):
+            return data
+        k_dir, k_mag = jax.random.split(rng)
+        angle = jax.random.uniform(k_dir, (), minval=-jnp.pi, maxval=jnp.pi)
+        speed = jax.random.uniform(k_mag, (), minval=cfg.push_velocity[0],
+                                   maxval=cfg.push_velocity[1])
+        kick = speed * jnp.stack([jnp.cos(angle), jnp.sin(angle)])
+        qvel = data.qvel.at[0:2].add(jnp.where(info.push_time_left <= 0.0, kick, 0.0))
+        return data.replace(qvel=qvel)
+
+    def _actuate(self, data: mjx.Data, action: jax.Array, rand: dr.Randomization) -> mjx.Data:
+        model = self._model(rand)
         target = jnp.asarray(h1.DEFAULT_POSE) + self.config.action_scale * action
-        kp, kd, limit = (jnp.asarray(x) for x in (h1.KP, h1.KD, h1.EFFORT_LIMIT))
+        kp = jnp.asarray(h1.KP) * rand.kp_scale
+        kd = jnp.asarray(h1.KD) * rand.kd_scale
+        limit = jnp.asarray(h1.EFFORT_LIMIT)
         qadr, vadr = self.ids.qpos_adr, self.ids.qvel_adr
 
         def substep(d: mjx.Data, _: Any) -> tuple[mjx.Data, None]:
@@ -314,7 +468,6 @@ class LocomotionEnv(Env):
 
         data, _ = jax.lax.scan(substep, data, None, length=self.n_substeps)
         return data
-
     def _quantities(self, data: mjx.Data) -> dict[str, jax.Array]:
         """Physical quantities the observations, rewards and terminations read."""
         quat = data.qpos[3:7]
@@ -353,8 +506,10 @@ class LocomotionEnv(Env):
         }
 
     def _ground_height(self, xy: jax.Array) -> jax.Array:
-        """Terrain height under [..., 2] points (flat ground: zero)."""
-        return jnp.zeros(xy.shape[:-1])
+        """Terrain height under [..., 2] points (a plane: zero)."""
+        if self.terrain is None:
+            return jnp.zeros(xy.shape[:-1])
+        return T.height_at(self._heights, self.terrain.x0, self.config.terrain.horizontal_scale, xy)
 
     def _terminated(self, data: mjx.Data, q: dict[str, jax.Array]) -> tuple[jax.Array, jax.Array]:
         cfg = self.config.termination
@@ -366,11 +521,12 @@ class LocomotionEnv(Env):
 
     # ----------------------------------------------------------------- commands
 
-    def _sample_command(self, rng: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    def _sample_command(self, rng: jax.Array, lin_vel_x: jax.Array
+                        ) -> tuple[jax.Array, jax.Array, jax.Array]:
         cfg = self.config.commands
         k_x, k_y, k_z, k_h, k_s = jax.random.split(rng, 5)
         draw = lambda k, r: jax.random.uniform(k, (), minval=r[0], maxval=r[1])
-        command = jnp.stack([draw(k_x, cfg.lin_vel_x), draw(k_y, cfg.lin_vel_y),
+        command = jnp.stack([draw(k_x, lin_vel_x), draw(k_y, cfg.lin_vel_y),
                              draw(k_z, cfg.ang_vel_z)])
         standing = jax.random.uniform(k_s) < cfg.standing_share
         heading = jax.random.uniform(k_h, (), minval=-math.pi, maxval=math.pi)
@@ -394,19 +550,27 @@ class LocomotionEnv(Env):
         parts = {
             "base_lin_vel": q["base_lin_vel"], "base_ang_vel": q["base_ang_vel"],
             "projected_gravity": q["projected_gravity"], "command": info.command,
-            "joint_pos": q["joint_pos"] - jnp.asarray(h1.DEFAULT_POSE),
+            "joint_pos": q["joint_pos"] + info.rand.joint_offset - jnp.asarray(h1.DEFAULT_POSE),
             "joint_vel": q["joint_vel"], "last_action": info.last_action,
         }
-        clean = jnp.concatenate([parts[name] for name, _ in POLICY_LAYOUT])
+        hs = self.config.height_scan
+        if hs.enabled:
+            points = data.qpos[:2] + jmath.rotate_z(self._scan, q["yaw"])
+            parts["height_scan"] = data.qpos[2] - self._ground_height(points) - hs.offset
+        clean = jnp.concatenate([parts[name] for name, _ in self.policy_layout])
         noisy = clean
         if noise_key is not None:
             n = self.config.noise
             scale = {"base_lin_vel": n.lin_vel, "base_ang_vel": n.ang_vel,
                      "projected_gravity": n.gravity, "joint_pos": n.joint_pos,
-                     "joint_vel": n.joint_vel}
+                     "joint_vel": n.joint_vel, "height_scan": hs.noise}
             amp = jnp.concatenate([jnp.full(size, scale.get(name, 0.0))
-                                   for name, size in POLICY_LAYOUT])
+                                   for name, size in self.policy_layout])
             noisy = clean + amp * jax.random.uniform(noise_key, clean.shape, minval=-1, maxval=1)
+        if hs.enabled:  # Isaac Lab clips the (noisy) scan
+            start = sum(n for name, n in self.policy_layout[:-1])
+            noisy = noisy.at[start:].set(jnp.clip(noisy[start:], -hs.clip, hs.clip))
+            clean = clean.at[start:].set(jnp.clip(clean[start:], -hs.clip, hs.clip))
         extra = {
             "feet_contact": q["feet_contact"].astype(jnp.float32), "feet_height": q["feet_height"],
             "feet_vel": q["feet_vel"].reshape(-1), "feet_air_time": info.feet_air_time,
@@ -451,8 +615,13 @@ class LocomotionEnv(Env):
 
     def metric_names(self) -> list[str]:
         weights = self.config.rewards.weights()
-        return ([f"reward/{k}" for k, w in weights.items() if w != 0.0]
-                + ["lin_vel_error", "ang_vel_error", "base_height", "command_speed"])
+        names = ([f"reward/{k}" for k, w in weights.items() if w != 0.0]
+                 + ["lin_vel_error", "ang_vel_error", "base_height", "command_speed"])
+        if self.terrain is not None:
+            names.append("terrain_level")
+            for t in sorted(set(self.terrain.types.tolist())):
+                names += [f"terrain_level/{T.TYPES[t]}", f"terrain_level/{T.TYPES[t]}@w"]
+        return names
 
     def _metrics(self, q: dict[str, jax.Array], info: LocoInfo, weighted: dict[str, jax.Array],
                  command: jax.Array) -> dict[str, jax.Array]:
@@ -461,4 +630,12 @@ class LocomotionEnv(Env):
         metrics["ang_vel_error"] = jnp.abs(command[2] - q["ang_vel_z_world"])
         metrics["base_height"] = q["base_height"]
         metrics["command_speed"] = jnp.linalg.norm(command[:2])
+        if self.terrain is not None:
+            level = info.terrain_level.astype(jnp.float32)
+            metrics["terrain_level"] = level
+            kind = self._col_types[info.terrain_type]
+            for t in sorted(set(self.terrain.types.tolist())):
+                # "x@w" is the weight of metric x: the trainer logs sum(x * w) / sum(w).
+                metrics[f"terrain_level/{T.TYPES[t]}"] = level
+                metrics[f"terrain_level/{T.TYPES[t]}@w"] = (kind == t).astype(jnp.float32)
         return metrics

@@ -79,7 +79,7 @@ def sample(cfg: RandomizationConfig, rng: jax.Array, num_bodies: int, num_joints
         return jax.random.uniform(key, shape, minval=rng_range[0], maxval=rng_range[1])
 
     return Randomization(
-        friction=u(cfg.friction, on=cfg.friction_enabled, neutral=jnp.nan),
+        friction=u(cfg.friction, on=cfg.friction_enabled),  # unused when off
         added_base_mass=u(cfg.added_base_mass, on=cfg.added_base_mass_enabled, neutral=0.0),
         base_com=u((-cfg.base_com, cfg.base_com), (3,), cfg.base_com_enabled, 0.0),
         link_mass_scale=u(cfg.link_mass_scale, (num_bodies,), cfg.link_mass_scale_enabled),

@@ -15,7 +15,7 @@ def setup(flat_env, jit_env):
     state = step(reset(jax.random.split(jax.random.PRNGKey(0), n)), jnp.zeros((n, 19)))
     done = jnp.array([1.0, 0.0, 1.0, 0.0, 0.0, 1.0])
     state = state.replace(done=done)
-    v_reset = jax.vmap(flat_env.reset)
+    v_reset = jax.vmap(flat_env.reset_from)
     run = jax.jit(lambda s, k, c: autoreset(v_reset, s, k, c), static_argnums=2)
     return state, done, run
 

@@ -104,6 +104,18 @@ class Transition:
     done: jax.Array
 
 
+def _mean_metrics(metrics: dict[str, jax.Array]) -> dict[str, jax.Array]:
+    """Batch means of per-env metrics; a metric "x" with a weight "x@w" is averaged as
+    sum(x * w) / sum(w) (e.g. the mean terrain level of the envs on one terrain type)."""
+    out = {}
+    for k, v in metrics.items():
+        if k.endswith("@w"):
+            continue
+        w = metrics.get(k + "@w")
+        out[k] = jnp.mean(v) if w is None else jnp.sum(v * w) / jnp.maximum(jnp.sum(w), 1e-6)
+    return out
+
+
 def policy_apply(params: dict[str, Any], norm: Normalizer, obs: jax.Array,
                  normalize: bool = True) -> jax.Array:
     """Deterministic action (the Gaussian's mean). obs: [..., D] raw observation."""
@@ -182,6 +194,10 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
     act_size = env.action_size
     optimizer = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.scale_by_adam())
     v_reset, v_step = jax.vmap(env.reset), jax.vmap(env.step)
+    if hasattr(env, "reset_from"):
+        v_reset_from = jax.vmap(env.reset_from)
+    else:
+        v_reset_from = lambda old, keys: v_reset(keys)
 
     def pmean(x):
         return jax.lax.pmean(x, axis_name) if axis_name else x
@@ -248,12 +264,12 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
             keep = 1.0 - done
             episode = EpisodeStats(ret=ret * keep, length=length * keep,
                                    terms={k: v * keep for k, v in terms.items()})
-            step_metrics = {k: jnp.mean(v) for k, v in nxt.metrics.items()
-                            if not k.startswith("reward/")}
+            step_metrics = _mean_metrics({k: v for k, v in nxt.metrics.items()
+                                          if not k.startswith("reward/")})
             tr = Transition(obs=obs, critic_obs=critic_obs, action=action, log_prob=log_prob,
                             mean=mean, value=value, next_value=next_value, reward=nxt.reward,
                             termination=term, done=done)
-            nxt = autoreset(v_reset, nxt, k_reset, capacity, offset=env_offset())
+            nxt = autoreset(v_reset_from, nxt, k_reset, capacity, offset=env_offset())
             return (nxt, episode, finished, rng), (tr, step_metrics)
 
         zero = jnp.zeros(())
