@@ -5,6 +5,7 @@
 set -u
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > $OUT/gpu.txt
 python3 bench/throughput.py --env h1_flat --num-envs 8192 --precision highest --train-calls 2 --out $OUT/bench_8192.json 2>&1 | grep -v -i warp
+timeout 150 python3 bench/throughput.py --env h1_rough --num-envs 8192 --precision highest --train-calls 2 --out $OUT/bench_rough_8192.json 2>&1 | grep -v -i warp
 export JAX_DEFAULT_MATMUL_PRECISION=highest
 python3 train.py --env h1_flat --run-dir $OUT/run run.max_minutes=${TRAIN_MIN:-3} run.checkpoint_every=1000 2>&1 | grep -v -i warp | tr '\r' '\n' | awk 'NR%10==0 || /error|Error|{|}|policy/' | tail -30
 rm -rf $OUT/run/checkpoints $OUT/run/tb
