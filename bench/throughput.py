@@ -87,6 +87,8 @@ def main() -> int:
                         choices=["default", "high", "highest"],
                         help="jax_default_matmul_precision values to compare")
     parser.add_argument("--no-train", action="store_true", help="raw env rate only")
+    parser.add_argument("--train-envs", type=int, nargs="*", default=None,
+                        help="batch sizes that also get the training rate (default: all)")
     parser.add_argument("overrides", nargs="*", help="config overrides, as for train.py")
     parser.add_argument("--out", type=Path, help="also write the JSON here")
     args = parser.parse_args()
@@ -111,7 +113,7 @@ def main() -> int:
                    "physics_iterations": config.env.physics.iterations,
                    "physics_ls_iterations": config.env.physics.ls_iterations}
             row.update(raw_rate(env, n, args.raw_steps, args.repeats))
-            if not args.no_train:
+            if not args.no_train and (args.train_envs is None or n in args.train_envs):
                 row.update(train_rate(env, ppo, args.train_calls))
                 row["train_over_raw"] = row["train_env_steps_per_s"] / row["raw_env_steps_per_s"]
             print(json.dumps(row), flush=True)
