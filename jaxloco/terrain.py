@@ -189,9 +189,8 @@ def preview(terrain: Terrain, path: str) -> str:
     import matplotlib.pyplot as plt
 
     cfg = terrain.config
-    b = cfg.border
     sx, sy = terrain.extent
-    fig, ax = plt.subplots(figsize=(12, 6 + 0.1 * cfg.num_cols))
+    fig, ax = plt.subplots(figsize=(8, 2 + 0.5 * cfg.num_cols))
     im = ax.imshow(terrain.heights, origin="lower", cmap="terrain",
                    extent=[terrain.x0, terrain.x0 + 2 * sx, terrain.x0, terrain.x0 + 2 * sy])
     ax.set_xlim(-1, cfg.num_levels * cfg.tile_size + 1)
@@ -203,9 +202,9 @@ def preview(terrain: Terrain, path: str) -> str:
     ax.set_xticks((np.arange(cfg.num_levels) + 0.5) * cfg.tile_size,
                   [str(i) for i in range(cfg.num_levels)])
     fig.colorbar(im, ax=ax, label="height (m)")
-    ax.set_title(f"jaxloco terrain: {cfg.num_levels} levels x {cfg.num_cols} columns of "
-                 f"{cfg.tile_size:g} m tiles (border {b:g} m not shown)")
+    ax.set_title(f"{cfg.num_levels} levels x {cfg.num_cols} columns, {cfg.tile_size:g} m tiles",
+                 fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    fig.savefig(path, dpi=90, bbox_inches="tight")
     plt.close(fig)
     return path

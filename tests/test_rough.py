@@ -1,0 +1,124 @@
+"""h1_rough on a small terrain: height-field contact, height scan, curriculum at reset,
+and domain randomisation that changes across resets and really changes the physics."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from envs import h1_rough
+from jaxloco import terrain as T
+
+SMALL = T.TerrainConfig(num_levels=3, num_cols=7, proportions=(1,) * 7, border=2.0, seed=1)
+N = 4
+
+
+@pytest.fixture(scope="module")
+def rough():
+    cfg = dataclasses.replace(h1_rough.default_config(), terrain=SMALL)
+    cfg = dataclasses.replace(cfg, curriculum=dataclasses.replace(cfg.curriculum,
+                                                                  max_init_level=2))
+    env = h1_rough.make(cfg)
+    return env, jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step)), jax.jit(
+        jax.vmap(env.reset_from))
+
+
+@pytest.fixture(scope="module")
+def stepped(rough):
+    env, reset, step, _ = rough
+    s = reset(jax.random.split(jax.random.PRNGKey(0), N))
+    for _ in range(10):
+        s = step(s, jnp.zeros((N, 19)))
+    return s
+
+
+def test_observation_has_the_height_scan(rough, stepped):
+    env = rough[0]
+    assert env.observation_size["state"] == (256,)  # the reference's 256-D policy input
+    assert env.policy_layout[-1] == ("height_scan", 187)
+    scan = np.asarray(stepped.obs["privileged_state"][:, 69:256])
+    assert np.all(np.abs(scan) <= 1.0) and np.all(np.isfinite(scan))
+
+
+def test_height_scan_is_base_height_above_the_terrain(rough, stepped):
+    env = rough[0]
+    qpos = np.asarray(stepped.pipeline_state.qpos[0])
+    scan = np.asarray(stepped.obs["privileged_state"][0, 69:256])
+    yaw = float(np.arctan2(2 * (qpos[3] * qpos[6] + qpos[4] * qpos[5]),
+                           1 - 2 * (qpos[5] ** 2 + qpos[6] ** 2)))
+    c, s = np.cos(yaw), np.sin(yaw)
+    off = T.scan_offsets()
+    pts = qpos[:2] + np.stack([c * off[:, 0] - s * off[:, 1], s * off[:, 0] + c * off[:, 1]], -1)
+    ground = np.asarray(T.height_at(jnp.asarray(env.terrain.heights), env.terrain.x0, 0.1,
+                                    jnp.asarray(pts, jnp.float32)))
+    np.testing.assert_allclose(scan, np.clip(qpos[2] - ground - 0.5, -1, 1), atol=1e-4)
+
+
+def test_robots_stand_on_their_tiles(rough, stepped):
+    env = rough[0]
+    info = stepped.info["loco"]
+    # spawned at their tile's origin and standing on the height field, not through it
+    np.testing.assert_allclose(stepped.pipeline_state.qpos[:, :2], info.origin[:, :2], atol=0.8)
+    assert np.all(np.asarray(stepped.metrics["base_height"]) > 0.7)
+    assert np.all(np.asarray(info.terrain_level) <= 2)
+    assert np.asarray(stepped.done).sum() == 0
+
+
+def test_curriculum_moves_levels_at_reset(rough, stepped):
+    env, _, _, reset_from = rough
+    info = stepped.info["loco"]
+    # Pretend env 0 walked 5 m (up) and env 1 stayed put under a 1 m/s command (down).
+    qpos = stepped.pipeline_state.qpos
+    qpos = qpos.at[0, 0].set(info.origin[0, 0] + 5.0).at[1, :2].set(info.origin[1, :2])
+    cmd = info.command.at[1].set(jnp.array([1.0, 0.0, 0.0]))
+    lv = info.terrain_level.at[0].set(1).at[1].set(1)
+    s = stepped.replace(pipeline_state=stepped.pipeline_state.replace(qpos=qpos),
+                        info={**stepped.info, "loco": info.replace(command=cmd, terrain_level=lv)})
+    new = reset_from(s, jax.random.split(jax.random.PRNGKey(3), N))
+    levels = np.asarray(new.info["loco"].terrain_level)
+    assert levels[0] == 2 and levels[1] == 0
+    np.testing.assert_array_equal(new.info["loco"].terrain_type, info.terrain_type)
+    np.testing.assert_allclose(new.info["loco"].origin[0], env.terrain.origins[2, int(
+        info.terrain_type[0])], atol=1e-6)
+
+
+def test_randomisation_redrawn_at_every_reset(rough, stepped):
+    _, _, _, reset_from = rough
+    a = stepped.info["loco"].rand
+    b = reset_from(stepped, jax.random.split(jax.random.PRNGKey(9), N)).info["loco"].rand
+    for name in ("friction", "added_base_mass", "kp_scale", "joint_offset", "link_mass_scale"):
+        va, vb = np.asarray(getattr(a, name)), np.asarray(getattr(b, name))
+        assert not np.allclose(va, vb), name
+        assert len(np.unique(np.round(va.reshape(N, -1)[:, 0], 6))) == N, name  # per env
+    mass = np.asarray(a.added_base_mass)
+    assert np.all((mass >= -5) & (mass <= 5))
+
+
+def test_randomisation_off_means_neutral(rough):
+    env = rough[0]
+    cfg = dataclasses.replace(env.config, randomization_enabled=False)
+    off = h1_rough.make(cfg)
+    s = jax.jit(jax.vmap(off.reset))(jax.random.split(jax.random.PRNGKey(0), N))
+    r = s.info["loco"].rand
+    np.testing.assert_array_equal(r.added_base_mass, 0.0)
+    np.testing.assert_array_equal(r.kp_scale, 1.0)
+    np.testing.assert_array_equal(r.link_mass_scale, 1.0)
+    np.testing.assert_array_equal(r.joint_offset, 0.0)
+    np.testing.assert_array_equal(r.action_delay, 0)
+
+
+def test_heavier_base_changes_the_dynamics(rough):
+    env, reset, step, _ = rough
+    s = reset(jnp.stack([jax.random.PRNGKey(5)] * N))  # N identical envs
+    rand = s.info["loco"].rand
+    rand = rand.replace(added_base_mass=jnp.array([-5.0, 5.0, 0.0, 0.0]),
+                        kp_scale=rand.kp_scale.at[3].set(0.9))
+    s = s.replace(info={**s.info, "loco": s.info["loco"].replace(rand=rand)})
+    for _ in range(15):
+        s = step(s, jnp.zeros((N, 19)))
+    z = np.asarray(s.pipeline_state.qpos[:, 2])
+    # +5 kg sags more than -5 kg; weaker gains change the motion too
+    assert z[1] < z[0] - 1e-3, z
+    assert abs(z[3] - z[2]) > 1e-4, z
