@@ -120,7 +120,9 @@ class _Logger:
                f"ETA {left / 60:5.1f} min | return {metrics.get('episode/return', 0):7.2f} | "
                f"len {metrics.get('episode/length_s', 0):5.1f}s | "
                f"falls {metrics.get('episode/fall_rate', 0):.2f} | "
-               f"vel err {metrics.get('rollout/lin_vel_error', 0):.2f}")
+               f"vel err {metrics.get('rollout/lin_vel_error', 0):.2f}"
+               + (f" | level {metrics['rollout/terrain_level']:.2f}"
+                  if "rollout/terrain_level" in metrics else ""))
         sys.stdout.write(msg)
         sys.stdout.flush()
 

@@ -39,8 +39,8 @@ def plot_run(run_dir: str | Path, out: str | Path | None = None) -> Path:
             ax.plot(steps, [r[key] for r in rows], label=key.removeprefix("episode/reward/"))
         ax.set_title("per-episode reward terms")
         ax.legend(fontsize=6)
-    if "episode/terrain_level" in rows[-1]:
-        axes.flat[-2].plot(steps, [r["episode/terrain_level"] for r in rows])
+    if "rollout/terrain_level" in rows[-1]:
+        axes.flat[-2].plot(steps, [r["rollout/terrain_level"] for r in rows])
         axes.flat[-2].set_title("mean terrain level")
     wall = [r["wall_s"] / 60 for r in rows]
     axes.flat[-1].plot(wall, [r["episode/return"] for r in rows])
