@@ -51,3 +51,19 @@ def plot_run(run_dir: str | Path, out: str | Path | None = None) -> Path:
     fig.savefig(out, dpi=80)
     plt.close(fig)
     return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """python -m jaxloco.plots RUN_DIR [OUT.png]"""
+    import sys
+
+    args = sys.argv[1:] if argv is None else argv
+    if not args:
+        print(main.__doc__)
+        return 2
+    print(plot_run(args[0], args[1] if len(args) > 1 else None))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
