@@ -26,6 +26,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--noise", action="store_true", help="keep observation noise on")
     parser.add_argument("--json", type=Path, help="write the report here")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--backend", choices=("mjx", "mujoco"), default="mjx",
+                        help="mujoco: sim-to-sim in native CPU MuJoCo with the stock H1 model "
+                        "and the numpy runner (no JAX in the loop)")
     args = parser.parse_args(argv)
 
     import dataclasses
@@ -46,6 +49,20 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if policy.meta["env"] != name:
         print(f"note: policy was trained on {policy.meta['env']}, evaluating on {name}")
+    if args.backend == "mujoco":
+        from jaxloco.sim2sim import evaluate_native
+
+        per = args.episodes or 1
+        commands = ev.command_grid()
+        seconds = args.seconds or task.default_config().episode_length_s
+        print(f"sim-to-sim: {path} in native MuJoCo (stock H1 scene), {len(commands)} commands "
+              f"x {per} episodes of {seconds:.0f} s")
+        report = evaluate_native(policy, commands, per, episode_s=seconds, seed=args.seed)
+        report["policy"], report["env"], report["backend"] = str(path), name, "mujoco"
+        print(ev.format_table(report))
+        if args.json:
+            args.json.write_text(json.dumps(report, indent=2))
+        return 0
     env_config = ev.eval_env_config(task.default_config(), noise=args.noise)
     if args.seconds:
         env_config = dataclasses.replace(env_config, episode_length_s=args.seconds)

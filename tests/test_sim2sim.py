@@ -1,0 +1,63 @@
+"""Sim-to-sim: the native-MuJoCo observation equals the MJX env's, and a policy runs in the
+stock model with numpy and MuJoCo alone."""
+
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxloco.evaluate import command_grid
+from jaxloco.sim2sim import NativeH1, evaluate_native
+
+
+@pytest.fixture(scope="module")
+def policy_file(tmp_path_factory, flat_env):
+    from jaxloco.export import export_policy
+    from jaxloco.normalizer import Normalizer
+    from jaxloco import networks as nn
+
+    params = {"actor": nn.mlp_init(jax.random.PRNGKey(0), (69, 16, 19), 0.5),
+              "log_std": jnp.zeros(19)}
+    norm = Normalizer.create(69).update(jax.random.normal(jax.random.PRNGKey(1), (64, 69)))
+    return export_policy(tmp_path_factory.mktemp("p") / "policy.npz", params, norm, flat_env,
+                         "h1_flat")
+
+
+def test_native_observation_matches_mjx(flat_env, jit_env, policy_file):
+    from jaxloco.numpy_policy import NumpyPolicy
+
+    reset, step = jit_env
+    s = reset(jax.random.split(jax.random.PRNGKey(4), 3))
+    for t in range(5):
+        s = step(s, 0.3 * jnp.cos(jnp.arange(19) + t)[None].repeat(3, 0))
+    sim = NativeH1(NumpyPolicy.load(policy_file), model=flat_env.mj_model)
+    info = s.info["loco"]
+    for i in range(3):
+        sim.data.qpos[:] = np.asarray(s.pipeline_state.qpos[i])
+        sim.data.qvel[:] = np.asarray(s.pipeline_state.qvel[i])
+        sim.last_action[:] = np.asarray(info.last_action[i])
+        import mujoco
+
+        mujoco.mj_forward(sim.model, sim.data)
+        native = sim.observation(np.asarray(info.command[i]))
+        mjx_clean = np.asarray(s.obs["privileged_state"][i, :69])
+        np.testing.assert_allclose(native, mjx_clean, atol=2e-5)
+
+
+def test_policy_runs_in_the_stock_model(policy_file):
+    from jaxloco.numpy_policy import NumpyPolicy
+
+    report = evaluate_native(NumpyPolicy.load(policy_file), command_grid()[:2], 1, episode_s=0.5)
+    assert report["overall"]["episodes"] == 2
+    for key in ("lin_vel_error", "ang_vel_error", "fall_rate", "episode_length_s", "distance_m"):
+        assert np.isfinite(report["overall"][key])
+    assert 0 < report["overall"]["episode_length_s"] <= 0.5 + 1e-6
+
+
+def test_sim2sim_loop_has_no_jax():
+    code = ("import sys, jaxloco.sim2sim; "
+            "assert 'jax' not in sys.modules, 'sim2sim imported jax'")
+    subprocess.run([sys.executable, "-c", code], check=True)
