@@ -20,8 +20,9 @@ train: $(VENV)/.installed
 test: $(VENV)/.installed
 	$(PY) -m pytest -q -p no:warnings tests
 
+POLICY ?= policies/$(ENV).npz
 eval: $(VENV)/.installed
-	$(PY) eval.py --env $(ENV) --policy policies/$(ENV).npz $(ARGS)
+	$(PY) eval.py --env $(ENV) --policy $(POLICY) $(ARGS)
 
 bench: $(VENV)/.installed
 	$(PY) bench/throughput.py --env $(ENV) $(ARGS)
