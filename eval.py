@@ -26,6 +26,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--noise", action="store_true", help="keep observation noise on")
     parser.add_argument("--json", type=Path, help="write the report here")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--video", type=Path,
+                        help="render the first episodes with the H1 meshes (.gif, or .mp4 with "
+                        "imageio-ffmpeg); headless: MUJOCO_GL=egl or osmesa")
+    parser.add_argument("--video-episodes", type=int, default=3)
     parser.add_argument("--backend", choices=("mjx", "mujoco"), default="mjx",
                         help="mujoco: sim-to-sim in native CPU MuJoCo with the stock H1 model "
                         "and the numpy runner (no JAX in the loop)")
@@ -57,12 +61,10 @@ def main(argv: list[str] | None = None) -> int:
         seconds = args.seconds or task.default_config().episode_length_s
         print(f"sim-to-sim: {path} in native MuJoCo (stock H1 scene), {len(commands)} commands "
               f"x {per} episodes of {seconds:.0f} s")
-        report = evaluate_native(policy, commands, per, episode_s=seconds, seed=args.seed)
+        report = evaluate_native(policy, commands, per, episode_s=seconds, seed=args.seed,
+                                 record=args.video_episodes if args.video else 0)
         report["policy"], report["env"], report["backend"] = str(path), name, "mujoco"
-        print(ev.format_table(report))
-        if args.json:
-            args.json.write_text(json.dumps(report, indent=2))
-        return 0
+        return _finish(report, commands, args, policy.meta["ctrl_dt"])
     env_config = ev.eval_env_config(task.default_config(), noise=args.noise)
     if args.seconds:
         env_config = dataclasses.replace(env_config, episode_length_s=args.seconds)
@@ -76,11 +78,25 @@ def main(argv: list[str] | None = None) -> int:
     commands = ev.command_grid()
     print(f"evaluating {path} on {name}: {len(commands)} commands x {per} episodes of "
           f"{env_config.episode_length_s:.0f} s on {jax.default_backend()}")
-    report = ev.evaluate(env, policy, commands, per, seed=args.seed)
-    report["policy"], report["env"] = str(path), name
+    report = ev.evaluate(env, policy, commands, per, seed=args.seed,
+                         record=args.video_episodes if args.video else 0)
+    report["policy"], report["env"], report["backend"] = str(path), name, "mjx"
+    return _finish(report, commands, args, env.dt)
+
+
+def _finish(report, commands, args, ctrl_dt) -> int:
+    """Print the table, write the JSON and the video."""
+    from jaxloco import evaluate as ev
+
+    qpos = report.pop("qpos", None)
     print(ev.format_table(report))
     if args.json:
         args.json.write_text(json.dumps(report, indent=2))
+        print(f"report: {args.json}")
+    if args.video:
+        from jaxloco.video import render
+
+        print(f"video: {render(qpos, commands[: len(qpos)], args.video, ctrl_dt)}")
     return 0
 
 

@@ -57,8 +57,12 @@ def jax_policy(policy: NumpyPolicy):
 
 
 def evaluate(env: Any, policy: NumpyPolicy, commands: np.ndarray, episodes_per_command: int,
-             seed: int = 0, steps: int | None = None) -> dict[str, Any]:
-    """Run len(commands) * episodes_per_command episodes in one vmapped scan."""
+             seed: int = 0, steps: int | None = None, record: int = 0) -> dict[str, Any]:
+    """Run len(commands) * episodes_per_command episodes in one vmapped scan.
+
+    record: keep the qpos trajectory of the first episode of the first ``record`` commands
+    (report["qpos"]: list of [T, nq] arrays, cut where the episode ended).
+    """
     act = jax_policy(policy)
     steps = steps or env.episode_steps
     cmd = jnp.asarray(np.repeat(commands, episodes_per_command, axis=0))
@@ -91,11 +95,15 @@ def evaluate(env: Any, policy: NumpyPolicy, commands: np.ndarray, episodes_per_c
             # A finished env is frozen: keep stepping the old state, its numbers masked.
             s = jax.tree.map(lambda x, y: jnp.where(
                 (alive > 0).reshape((-1,) + (1,) * (x.ndim - 1)), x, y), nxt, s)
-            return (s, a), None
+            return (s, a), s.pipeline_state.qpos[recorded]
 
-        (state, acc), _ = jax.lax.scan(body, (state, acc), None, length=steps)
+        (state, acc), traj = jax.lax.scan(body, (state, acc), None, length=steps)
         acc["distance"] = jnp.linalg.norm(state.pipeline_state.qpos[:, :2] - start, axis=-1)
-        return acc
+        return acc, traj
 
-    acc = jax.tree.map(np.asarray, run(jax.random.PRNGKey(seed)))
-    return summarize(acc, commands, episodes_per_command, env.dt)
+    recorded = jnp.arange(min(record, len(commands))) * episodes_per_command
+    acc, traj = jax.tree.map(np.asarray, run(jax.random.PRNGKey(seed)))
+    report = summarize(acc, commands, episodes_per_command, env.dt)
+    if record:
+        report["qpos"] = [traj[: int(acc["steps"][i]), k] for k, i in enumerate(recorded)]
+    return report

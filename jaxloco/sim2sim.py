@@ -89,18 +89,24 @@ class NativeH1:
 def evaluate_native(policy: NumpyPolicy, commands: np.ndarray, episodes_per_command: int = 1,
                     episode_s: float = 20.0, base_height: float = 0.983,
                     min_base_height: float = 0.55, max_tilt: float = 1.0,
-                    seed: int = 0) -> dict:
-    """Episodes of the command grid in native MuJoCo; same report layout as jaxloco.evaluate."""
+                    seed: int = 0, record: int = 0) -> dict:
+    """Episodes of the command grid in native MuJoCo; same report layout as jaxloco.evaluate
+    (record: keep the qpos of the first episode of the first ``record`` commands)."""
     sim = NativeH1(policy)
     rng = np.random.default_rng(seed)
     steps = int(round(episode_s / policy.meta["ctrl_dt"]))
     n = len(commands) * episodes_per_command
     acc = {k: np.zeros(n) for k in ("steps", "fell", "lin_err", "ang_err", "distance")}
     acc["terms"] = {}
+    recorded = []
     for e, command in enumerate(np.repeat(commands, episodes_per_command, axis=0)):
         sim.reset(base_height, yaw=float(rng.uniform(-np.pi, np.pi)))
+        keep = e % episodes_per_command == 0 and e // episodes_per_command < record
+        traj = []
         for _ in range(steps):
             sim.step(command)
+            if keep:
+                traj.append(sim.data.qpos.copy())
             d = sim.data
             rot = _quat_to_mat(d.qpos[3:7])
             yaw = np.arctan2(rot[1, 0], rot[0, 0])
@@ -115,4 +121,9 @@ def evaluate_native(policy: NumpyPolicy, commands: np.ndarray, episodes_per_comm
                 acc["fell"][e] = 1.0
                 break
         acc["distance"][e] = float(np.linalg.norm(sim.data.qpos[:2]))
-    return summarize(acc, commands, episodes_per_command, policy.meta["ctrl_dt"])
+        if keep:
+            recorded.append(np.array(traj))
+    report = summarize(acc, commands, episodes_per_command, policy.meta["ctrl_dt"])
+    if record:
+        report["qpos"] = recorded
+    return report

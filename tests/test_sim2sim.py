@@ -61,3 +61,29 @@ def test_sim2sim_loop_has_no_jax():
     code = ("import sys, jaxloco.sim2sim; "
             "assert 'jax' not in sys.modules, 'sim2sim imported jax'")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_video_of_recorded_episodes(tmp_path, policy_file):
+    """Native episodes recorded and rendered with the meshes (headless EGL), in a subprocess
+    because MUJOCO_GL must be set before the first GL context."""
+    import os
+
+    out = tmp_path / "clip.gif"
+    code = f"""
+import numpy as np
+from jaxloco.numpy_policy import NumpyPolicy
+from jaxloco.sim2sim import evaluate_native
+from jaxloco.video import render
+from jaxloco.evaluate import command_grid
+cmds = command_grid()[:2]
+rep = evaluate_native(NumpyPolicy.load({str(policy_file)!r}), cmds, 1, episode_s=0.3, record=2)
+assert len(rep['qpos']) == 2 and rep['qpos'][0].shape[1] == 26
+render(rep['qpos'], cmds, {str(out)!r})
+"""
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    run = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr[-2000:]
+    from PIL import Image
+
+    with Image.open(out) as im:
+        assert im.n_frames >= 6 and im.size == (320, 240)

@@ -1,0 +1,59 @@
+"""Render recorded H1 trajectories with the Menagerie meshes (headless MuJoCo renderer).
+
+Set ``MUJOCO_GL=egl`` (or ``osmesa``) on a machine without a display. The camera follows the
+pelvis; the command of each episode is written on its frames. ``.gif`` is written with
+Pillow; ``.mp4`` needs imageio with its ffmpeg plugin.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Sequence
+
+import mujoco
+import numpy as np
+
+from jaxloco.sim2sim import stock_scene
+
+
+def render(qpos_episodes: Sequence[np.ndarray], commands: Sequence[np.ndarray], path: str | Path,
+           ctrl_dt: float = 0.02, fps: int = 25, size: tuple[int, int] = (320, 240)) -> Path:
+    """qpos_episodes: per episode a [T, nq] array in Menagerie's qpos layout."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from PIL import Image, ImageDraw
+
+    model = mujoco.MjModel.from_xml_path(str(stock_scene()))
+    data = mujoco.MjData(model)
+    width, height = size
+    renderer = mujoco.Renderer(model, height, width)
+    camera = mujoco.MjvCamera()  # a free camera whose look-at point follows the pelvis
+    camera.distance, camera.elevation, camera.azimuth = 3.5, -15.0, 135.0
+    every = max(1, int(round(1.0 / (fps * ctrl_dt))))
+    frames = []
+    for qpos, command in zip(qpos_episodes, commands):
+        label = f"cmd v_x {command[0]:+.2f} v_y {command[1]:+.2f} w_z {command[2]:+.2f}"
+        for q in np.asarray(qpos)[::every]:
+            data.qpos[:] = q
+            mujoco.mj_kinematics(model, data)
+            camera.lookat[:] = [q[0], q[1], max(q[2] - 0.2, 0.3)]
+            renderer.update_scene(data, camera)
+            image = Image.fromarray(renderer.render())
+            ImageDraw.Draw(image).text((6, 6), label, fill=(255, 255, 255))
+            frames.append(image)
+    renderer.close()
+    path = Path(path)
+    if not frames:
+        raise ValueError("no frames to render")
+    if path.suffix.lower() == ".gif":
+        frames[0].save(path, save_all=True, append_images=frames[1:], duration=int(1000 / fps),
+                       loop=0)
+    else:
+        try:
+            import imageio.v2 as imageio
+
+            imageio.mimwrite(path, [np.asarray(f) for f in frames], fps=fps)
+        except Exception as err:  # no ffmpeg plugin
+            raise RuntimeError(f"could not write {path} ({err}); use a .gif path, or install "
+                               "imageio[ffmpeg]") from None
+    return path
