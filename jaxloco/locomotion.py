@@ -358,7 +358,7 @@ class LocomotionEnv(Env):
             action_history=jnp.zeros((self._delay + 1, self.action_size)),
             push_time_left=self._push_interval(k_push), rand=rand)
         info = info.replace(command=self._heading_command(info, data))
-        obs, _ = self._observe(data, info, noise_key=None)
+        obs = self._observe(data, self._quantities(data), info, noise_key=None)
         zero = jnp.zeros(())
         metrics = {name: zero for name in self.metric_names()}
         return State(pipeline_state=data, obs=obs, reward=zero, done=zero, metrics=metrics,
@@ -399,7 +399,8 @@ class LocomotionEnv(Env):
             standing=jnp.where(resample, new_standing, info.standing),
             command_time_left=jnp.where(resample, cfg.commands.resample_time, time_left))
         info = info.replace(command=self._heading_command(info, data))
-        obs, _ = self._observe(data, info, noise_key=k_noise if cfg.noise.enabled else None)
+        obs = self._observe(data, quantities, info,
+                            noise_key=k_noise if cfg.noise.enabled else None)
         # A non-finite physics state ends the episode; keep its numbers out of training.
         obs = jax.tree.map(lambda x: jnp.where(finite, x, 0.0), obs)
         reward = jnp.where(finite, reward, cfg.rewards.termination_penalty * cfg.ctrl_dt)
@@ -544,9 +545,9 @@ class LocomotionEnv(Env):
 
     # ----------------------------------------------------------------- observations
 
-    def _observe(self, data: mjx.Data, info: LocoInfo, noise_key: jax.Array | None
-                 ) -> tuple[dict[str, jax.Array], dict[str, jax.Array]]:
-        q = self._quantities(data)
+    def _observe(self, data: mjx.Data, q: dict[str, jax.Array], info: LocoInfo,
+                 noise_key: jax.Array | None) -> dict[str, jax.Array]:
+        """Policy (noisy) and critic (clean + privileged) observations; q from _quantities."""
         parts = {
             "base_lin_vel": q["base_lin_vel"], "base_ang_vel": q["base_ang_vel"],
             "projected_gravity": q["projected_gravity"], "command": info.command,
@@ -577,7 +578,7 @@ class LocomotionEnv(Env):
             "feet_contact_time": info.feet_contact_time, "base_height": q["base_height"][None],
         }
         critic = jnp.concatenate([clean] + [extra[name] for name, _ in CRITIC_EXTRA_LAYOUT])
-        return {"state": noisy, "privileged_state": critic}, q
+        return {"state": noisy, "privileged_state": critic}
 
     # ----------------------------------------------------------------- rewards
 
