@@ -91,8 +91,10 @@ class PhysicsConfig:
 
     timestep: float = 0.005
     """Physics step in seconds (200 Hz)."""
-    iterations: int = 2
-    """Newton solver iterations (MJX cost grows linearly with this)."""
+    iterations: int = 1
+    """Newton solver iterations. Measured on CPU (64 envs, bench/throughput.py): 1 / 2 / 4
+    iterations run 5,787 / 3,560 / 2,612 env steps/s, and over 0.2 s of a moving gait one
+    iteration stays within 8.5e-3 rad (2: 2.7e-3) of a 4-iteration, 8-line-search solve."""
     ls_iterations: int = 4
     """Line-search iterations per solver iteration."""
     foot_friction: float = 1.0
