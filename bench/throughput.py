@@ -22,7 +22,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 def raw_rate(env, num_envs: int, steps: int, repeats: int) -> dict:
     import jax
-    import jax.numpy as jnp
 
     v_step = jax.vmap(env.step)
 

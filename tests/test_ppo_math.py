@@ -1,6 +1,5 @@
 """GAE, the PPO loss, the adaptive learning rate and the normaliser, worked by hand."""
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 

@@ -57,7 +57,6 @@ def test_height_scan_is_base_height_above_the_terrain(rough, stepped):
 
 
 def test_robots_stand_on_their_tiles(rough, stepped):
-    env = rough[0]
     info = stepped.info["loco"]
     # spawned at their tile's origin and standing on the height field, not through it
     np.testing.assert_allclose(stepped.pipeline_state.qpos[:, :2], info.origin[:, :2], atol=0.8)

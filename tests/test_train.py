@@ -1,6 +1,5 @@
 """A tiny training run on CPU: metrics, checkpoints, exact resume, export and numpy parity."""
 
-import dataclasses
 import json
 import shutil
 
