@@ -209,6 +209,12 @@ def run(config: ExperimentConfig, run_dir: Path, resume: bool = False, quiet: bo
     last_row: dict[str, float] = {}
     milestones: dict[str, float] = {}
     limit_s = config.run.max_minutes * 60
+
+    def export() -> Path:
+        host = jax.tree.map(to_host, (state.params, state.policy_norm))
+        return export_policy(run_dir / "policy.npz", host[0], host[1], env, config.env_name,
+                             config.ppo.normalize_observations)
+
     try:
         while iteration < total and not (limit_s and time.time() - start > limit_s):
             t0 = time.time()
@@ -238,12 +244,11 @@ def run(config: ExperimentConfig, run_dir: Path, resume: bool = False, quiet: bo
                     or out_of_time):
                 ckpt.save(iteration, state)
                 last_ckpt = iteration
+                export()  # a killed run still leaves the policy of its last checkpoint
     finally:
         logger.close()
         ckpt.close()
-    host = jax.tree.map(to_host, (state.params, state.policy_norm))
-    policy_path = export_policy(run_dir / "policy.npz", host[0], host[1], env,
-                                config.env_name, config.ppo.normalize_observations)
+    policy_path = export()
     summary = {"iterations": iteration, "env_steps": iteration * trainer.steps_per_iteration,
                "compile_s": compile_s, "train_s": time.time() - start,
                "env_steps_per_s": sps, "policy": str(policy_path), "milestones": milestones,

@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# One device call that always brings its results back: everything runs against a deadline
+# (BUDGET seconds from the start, default 560) and writes to $OUT.
+#   TASK=h1_flat BENCH="4096 8192" TRAIN_ENVS=8192 bash bench/gpu_session.sh [overrides...]
+# 1. bench/throughput.py: raw env steps/s at each BENCH size, training rate at TRAIN_ENVS;
+# 2. train.py on TASK for the time that is left (policy.npz exported at every checkpoint);
+# 3. eval.py over EVAL_EPISODES vmapped episodes, if time remains.
+set -u
+start=$(date +%s); budget=${BUDGET:-560}; task=${TASK:-h1_flat}
+left() { echo $(( start + budget - $(date +%s) )); }
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > $OUT/gpu.txt
+export JAX_DEFAULT_MATMUL_PRECISION=${PRECISION:-highest}
+if [ -n "${BENCH:-}" ]; then
+  timeout ${BENCH_S:-200} python3 bench/throughput.py --env $task --num-envs $BENCH \
+    --train-envs ${TRAIN_ENVS:-8192} --precision $JAX_DEFAULT_MATMUL_PRECISION --train-calls 2 \
+    --out $OUT/bench_$task.json "$@" 2>&1 | grep -v -i warp
+  echo "bench done, $(left) s left"
+fi
+run=/tmp/run; eval_s=${EVAL_S:-70}
+train_s=$(( $(left) - eval_s - 25 ))
+minutes=$(python3 -c "print(max(0.5, ($train_s - ${COMPILE_S:-90}) / 60))")
+echo "training $task for $minutes min (hard limit $train_s s)"
+timeout $train_s python3 train.py --env $task --run-dir $run run.max_minutes=$minutes \
+  run.checkpoint_every=${CKPT_EVERY:-100} "$@" 2>&1 | grep -v -i warp | tr '\r' '\n' \
+  | awk 'NR%20==0 || /rror|{|}|policy|training/' | tail -40
+mkdir -p $OUT/run && cp $run/*.json* $run/*.npz $run/*.png $OUT/run/ 2>/dev/null
+echo "training done, $(left) s left"
+if [ $(left) -gt 30 ] && [ -f $run/policy.npz ]; then
+  timeout $(( $(left) - 10 )) python3 eval.py --env $task --policy $run/policy.npz \
+    --episodes ${EVAL_EPISODES:-4096} --json $OUT/run/eval.json 2>&1 | grep -v -i warp | tail -30
+fi
+echo "end, $(left) s left"
