@@ -1,4 +1,4 @@
-"""Auto-reset gives finished envs a fresh reset; compacted and full paths agree."""
+"""Auto-reset gives finished envs a fresh reset; the block size does not change the result."""
 
 import jax
 import jax.numpy as jnp
@@ -44,9 +44,20 @@ def test_every_reset_is_fresh(setup):
     assert not np.allclose(np.asarray(again.pipeline_state.qpos)[idx], qpos)
 
 
-def test_compact_and_full_paths_agree(setup):
+def test_block_size_does_not_change_the_result(setup):
     state, _, run = setup
-    compact = run(state, jax.random.PRNGKey(9), 3)    # 3 finished envs fit 3 slots
-    overflow = run(state, jax.random.PRNGKey(9), 2)   # 3 > 2 slots: the full path runs
-    for a, b in zip(jax.tree.leaves(compact), jax.tree.leaves(overflow)):
+    one_block = run(state, jax.random.PRNGKey(9), 3)   # 3 finished envs fit 3 slots
+    two_blocks = run(state, jax.random.PRNGKey(9), 2)  # 3 > 2 slots: a second block runs
+    every_env = run(state, jax.random.PRNGKey(9), 6)   # a block as large as the batch
+    # Same draws, same envs: equal up to the rounding of differently sized vmapped resets.
+    for a, b, c in zip(*map(jax.tree.leaves, (one_block, two_blocks, every_env))):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(np.asarray(a), np.asarray(c), rtol=1e-5, atol=1e-5)
+
+
+def test_nothing_finished_leaves_the_state_alone(setup):
+    state, _, run = setup
+    quiet = state.replace(done=jnp.zeros_like(state.done))
+    out = run(quiet, jax.random.PRNGKey(9), 2)
+    for a, b in zip(jax.tree.leaves(quiet), jax.tree.leaves(out)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
