@@ -187,7 +187,8 @@ class LocoInfo:
     last_action: jax.Array        # [A]
     feet_air_time: jax.Array      # [2] s in the air of the current swing
     feet_contact_time: jax.Array  # [2] s on the ground of the current stance
-    step: jax.Array               # [] int32 policy steps since reset
+    step: jax.Array               # [] int32 policy steps since reset (+ first_step)
+    first_step: jax.Array         # [] int32 where the step count began (see desynchronize)
     origin: jax.Array             # [3] where the episode started (terrain origin)
     terrain_level: jax.Array      # [] int32 row of the tile (difficulty)
     terrain_type: jax.Array       # [] int32 column of the tile
@@ -315,16 +316,34 @@ class LocomotionEnv(Env):
         level, cmd_range = info.terrain_level, info.command_range_x
         if self.terrain is not None and cfg.curriculum.terrain:
             distance = jnp.linalg.norm(state.pipeline_state.qpos[:2] - info.origin[:2])
-            level = curriculum.terrain_level(level, distance, info.command[:2],
-                                             cfg.episode_length_s, cfg.terrain.tile_size,
-                                             cfg.terrain.num_levels, k_level)
+            # A desynchronised first episode was shorter: expect that much less distance.
+            length_s = cfg.episode_length_s - info.first_step * cfg.ctrl_dt
+            level = curriculum.terrain_level(level, distance, info.command[:2], length_s,
+                                             cfg.terrain.tile_size, cfg.terrain.num_levels,
+                                             k_level)
         if cfg.curriculum.command:
-            tracking = info.track_sum / jnp.maximum(info.step, 1)
+            tracking = info.track_sum / jnp.maximum(info.step - info.first_step, 1)
             cmd_range = curriculum.command_range(cmd_range, tracking,
                                                  cfg.curriculum.command_threshold,
                                                  cfg.curriculum.command_step,
                                                  cfg.curriculum.command_limit)
         return self._reset(rng, level, info.terrain_type, cmd_range)
+
+    def reset_on_tile(self, rng: jax.Array, level: jax.Array, column: jax.Array) -> State:
+        """A fresh episode on terrain tile (level, column) (evaluation; needs terrain)."""
+        if self.terrain is None:
+            raise ValueError("reset_on_tile needs an env with terrain")
+        return self._reset(rng, jnp.asarray(level, jnp.int32), jnp.asarray(column, jnp.int32),
+                           jnp.asarray(self.config.commands.lin_vel_x, jnp.float32))
+
+    def desynchronize(self, state: State, rng: jax.Array) -> State:
+        """Start a fresh env's step count at a uniform draw in [0, episode length), so that
+        a batch reset together does not time out together (rsl_rl's init_at_random_ep_len).
+        The curricula judge that shortened first episode by the time it really had."""
+        info: LocoInfo = state.info["loco"]
+        first = jax.random.randint(rng, (), 0, self.episode_steps).astype(jnp.int32)
+        info = info.replace(step=first, first_step=first)
+        return state.replace(info={**state.info, "loco": info})
 
     def _reset(self, rng: jax.Array, level: jax.Array, kind: jax.Array,
                cmd_range: jax.Array) -> State:
@@ -352,7 +371,8 @@ class LocomotionEnv(Env):
             rng=rng, command=command, heading=heading, standing=standing,
             command_time_left=jnp.asarray(cfg.commands.resample_time, jnp.float32),
             last_action=jnp.zeros(self.action_size), feet_air_time=jnp.zeros(2),
-            feet_contact_time=jnp.zeros(2), step=jnp.zeros((), jnp.int32), origin=origin,
+            feet_contact_time=jnp.zeros(2), step=jnp.zeros((), jnp.int32),
+            first_step=jnp.zeros((), jnp.int32), origin=origin,
             terrain_level=level.astype(jnp.int32), terrain_type=kind.astype(jnp.int32),
             command_range_x=cmd_range, track_sum=jnp.zeros(()),
             action_history=jnp.zeros((self._delay + 1, self.action_size)),

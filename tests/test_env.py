@@ -110,6 +110,22 @@ def test_termination_and_truncation_are_separate(flat_env, jit_env):
     np.testing.assert_allclose(pen, [0.0, -4.0, 0.0], atol=1e-6)
 
 
+def test_desynchronize_spreads_the_first_time_out(flat_env, jit_env):
+    reset, step = jit_env
+    s = reset(jax.random.split(jax.random.PRNGKey(2), N))
+    d = jax.jit(jax.vmap(flat_env.desynchronize))(s, jax.random.split(jax.random.PRNGKey(4), N))
+    first = np.asarray(d.info["loco"].first_step)
+    np.testing.assert_array_equal(first, np.asarray(d.info["loco"].step))
+    assert np.all((first >= 0) & (first < flat_env.episode_steps)) and len(set(first)) == N
+    # only the step count moved: the physics state is the fresh reset's
+    np.testing.assert_array_equal(d.pipeline_state.qpos, s.pipeline_state.qpos)
+    # an env started one step before the limit times out after one step
+    info = d.info["loco"]
+    late = info.replace(step=info.step.at[0].set(flat_env.episode_steps - 1))
+    out = step(d.replace(info={**d.info, "loco": late}), jnp.zeros((N, 19)))
+    assert np.asarray(out.info["truncation"])[0] == 1.0
+
+
 def test_non_finite_state_terminates_with_finite_outputs(jit_env):
     reset, step = jit_env
     s = reset(jax.random.split(jax.random.PRNGKey(3), N))

@@ -65,7 +65,10 @@ class PPOConfig:
     asymmetric_critic: bool = True
     """The critic reads the privileged observation; otherwise the policy's."""
     reset_capacity: int = 0
-    """Envs reset per step on the compacted path; 0 means num_envs // 16."""
+    """Envs reset per auto-reset block; 0 means an eighth of the envs of a device."""
+    desynchronize: bool = True
+    """Start the envs at random points of their first episode (if the env can), so that
+    they do not all time out in the same step (rsl_rl: init_at_random_ep_len)."""
 
 
 @struct.dataclass
@@ -184,7 +187,7 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
                          f"num_minibatches = {cfg.num_minibatches}")
     if cfg.schedule not in ("adaptive", "fixed"):
         raise ValueError(f"ppo.schedule must be 'adaptive' or 'fixed', not {cfg.schedule!r}")
-    capacity = cfg.reset_capacity or max(1, n_envs // 16)
+    capacity = cfg.reset_capacity or max(1, n_envs // 8)
     obs_sizes = env.observation_size
     if isinstance(obs_sizes, dict):
         policy_size = obs_sizes["state"][0]
@@ -218,13 +221,16 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
         return nn.mlp_apply(params["critic"], x)[..., 0]
 
     def init(rng: jax.Array) -> TrainState:
-        k_actor, k_critic, k_env, rng = jax.random.split(rng, 4)
+        k_actor, k_critic, k_env, k_phase, rng = jax.random.split(rng, 5)
         params = {
             "actor": nn.mlp_init(k_actor, (policy_size, *cfg.actor_hidden, act_size), 0.01),
             "critic": nn.mlp_init(k_critic, (critic_size, *cfg.critic_hidden, 1)),
             "log_std": jnp.full((act_size,), jnp.log(cfg.init_std), jnp.float32),
         }
         env_state = v_reset(jax.random.split(k_env, cfg.num_envs))
+        if cfg.desynchronize and hasattr(env, "desynchronize"):
+            env_state = jax.vmap(env.desynchronize)(env_state,
+                                                    jax.random.split(k_phase, cfg.num_envs))
         zeros = jnp.zeros(cfg.num_envs)
         episode = EpisodeStats(ret=zeros, length=zeros,
                                terms={k: zeros for k in env_state.metrics if k.startswith("reward/")})
