@@ -3,7 +3,9 @@
 Every env runs one episode with a fixed command (no resampling, no heading controller, no
 observation noise unless asked) until it falls or reaches the time limit. Reported per
 command and overall: linear and yaw-rate tracking error (while alive), fall rate, mean
-episode length, distance walked and the per-term reward sums.
+episode length, distance walked and the per-term reward sums. On terrain, episode i starts
+on tile i mod (levels x columns), so every tile gets its share of episodes, and the report
+adds success (no fall) and distance per terrain type and per level.
 """
 
 from __future__ import annotations
@@ -68,9 +70,18 @@ def evaluate(env: Any, policy: NumpyPolicy, commands: np.ndarray, episodes_per_c
     cmd = jnp.asarray(np.repeat(commands, episodes_per_command, axis=0))
     n = cmd.shape[0]
 
+    terrain = getattr(env, "terrain", None)
+    if terrain is not None:
+        n_levels = env.config.terrain.num_levels
+        tile = np.arange(n) % (n_levels * env.config.terrain.num_cols)
+        levels, columns = jnp.asarray(tile % n_levels), jnp.asarray(tile // n_levels)
+        reset = lambda keys: jax.vmap(env.reset_on_tile)(keys, levels, columns)
+    else:
+        reset = jax.vmap(env.reset)
+
     @jax.jit
     def run(rng):
-        state = jax.vmap(env.reset)(jax.random.split(rng, n))
+        state = reset(jax.random.split(rng, n))
         info = state.info["loco"].replace(command=cmd)
         obs = state.obs["state"].at[:, 9:12].set(cmd)  # the command slot of the observation
         state = state.replace(info={**state.info, "loco": info}, obs={**state.obs, "state": obs})
@@ -103,7 +114,13 @@ def evaluate(env: Any, policy: NumpyPolicy, commands: np.ndarray, episodes_per_c
 
     recorded = jnp.arange(min(record, len(commands))) * episodes_per_command
     acc, traj = jax.tree.map(np.asarray, run(jax.random.PRNGKey(seed)))
-    report = summarize(acc, commands, episodes_per_command, env.dt)
+    tiles = None
+    if terrain is not None:
+        from jaxloco.terrain import TYPES
+
+        tiles = {"level": np.asarray(levels),
+                 "type": np.array([TYPES[t] for t in terrain.types])[np.asarray(columns)]}
+    report = summarize(acc, commands, episodes_per_command, env.dt, tiles)
     if record:
         report["qpos"] = [traj[: int(acc["steps"][i]), k] for k, i in enumerate(recorded)]
     return report

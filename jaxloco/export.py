@@ -45,6 +45,12 @@ def export_policy(path: str | Path, params: dict[str, Any], policy_norm: Any, en
         "ctrl_dt": cfg.ctrl_dt, "physics_dt": cfg.physics.timestep,
         "command": "[v_x, v_y, w_z] in the yaw-aligned base frame (m/s, m/s, rad/s)",
         "base_frame": "pelvis; joint_pos is relative to default_pose",
+        "height_scan": ({"offset": cfg.height_scan.offset, "clip": cfg.height_scan.clip,
+                         "size": list(cfg.height_scan.size),
+                         "resolution": cfg.height_scan.resolution,
+                         "value": "clip(base_z - ground_z(point) - offset, -clip, clip); points "
+                                  "on a yaw-aligned grid around the base, y fastest"}
+                        if cfg.height_scan.enabled else None),
         **(extra or {}),
     }
     arrays["meta"] = np.asarray(json.dumps(meta))

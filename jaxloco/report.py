@@ -8,8 +8,13 @@ from typing import Any
 import numpy as np
 
 
-def summarize(acc: dict[str, Any], commands: np.ndarray, per: int, dt: float) -> dict[str, Any]:
-    """Per-command and overall metrics from the per-episode accumulators."""
+def summarize(acc: dict[str, Any], commands: np.ndarray, per: int, dt: float,
+              tiles: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
+    """Per-command and overall metrics from the per-episode accumulators.
+
+    tiles: per episode its terrain "level" (int) and "type" (name), when on terrain; adds
+    per-type and per-level episodes, success (did not fall) and distance.
+    """
     steps = np.maximum(acc["steps"], 1)
 
     def block(sel: np.ndarray) -> dict[str, float]:
@@ -28,7 +33,18 @@ def summarize(acc: dict[str, Any], commands: np.ndarray, per: int, dt: float) ->
     rows = []
     for c, command in enumerate(commands):
         rows.append({"command": [float(x) for x in command], **block(index == c)})
-    return {"overall": block(np.ones_like(index, bool)), "per_command": rows}
+    report = {"overall": block(np.ones_like(index, bool)), "per_command": rows}
+    if tiles is not None:
+        def outcome(sel: np.ndarray) -> dict[str, float]:
+            return {"episodes": int(sel.sum()),
+                    "success_rate": float(1.0 - np.mean(acc["fell"][sel])),
+                    "distance_m": float(np.mean(acc["distance"][sel]))}
+
+        report["per_terrain_type"] = {str(t): outcome(tiles["type"] == t)
+                                      for t in dict.fromkeys(tiles["type"].tolist())}
+        report["per_level"] = [dict(level=int(lv), **outcome(tiles["level"] == lv))
+                               for lv in np.unique(tiles["level"])]
+    return report
 
 
 def format_table(report: dict[str, Any]) -> str:
@@ -40,4 +56,11 @@ def format_table(report: dict[str, Any]) -> str:
         label = f"{c[0]:5.2f} {c[1]:5.2f} {c[2]:5.2f}" if c else f"{'all':>17}"
         lines.append(f"{label} | {r['lin_vel_error']:7.3f} {r['ang_vel_error']:7.3f} "
                      f"{r['fall_rate']:6.1%} {r['episode_length_s']:6.1f} {r['distance_m']:7.2f}")
+    if "per_terrain_type" in report:
+        lines += ["", f"{'terrain':>24} | {'episodes':>8} {'success':>8} {'dist m':>7}"]
+        rows = [(name.replace("_", " "), r) for name, r in report["per_terrain_type"].items()]
+        rows += [(f"level {r['level']}", r) for r in report["per_level"]]
+        for label, r in rows:
+            lines.append(f"{label:>24} | {r['episodes']:8d} {r['success_rate']:8.1%} "
+                         f"{r['distance_m']:7.2f}")
     return "\n".join(lines)

@@ -71,9 +71,14 @@ class NativeH1:
             "joint_vel": d.qvel[self.vadr].copy(),
             "last_action": self.last_action.copy(),
         }
+        scan = self.policy.meta.get("height_scan")
+        if scan is not None:  # the stock scene is flat: every point's ground is at z = 0
+            size = dict(self.policy.obs_layout)["height_scan"]
+            value = np.clip(d.qpos[2] - scan["offset"], -scan["clip"], scan["clip"])
+            parts["height_scan"] = np.full(size, value)
         missing = [n for n, _ in self.policy.obs_layout if n not in parts]
         if missing:
-            raise ValueError(f"native MuJoCo has no {missing} observation (flat ground only)")
+            raise ValueError(f"native MuJoCo has no {missing} observation")
         return np.concatenate([parts[n] for n, _ in self.policy.obs_layout]).astype(np.float32)
 
     def step(self, command: np.ndarray) -> None:

@@ -83,6 +83,23 @@ def test_curriculum_moves_levels_at_reset(rough, stepped):
         info.terrain_type[0])], atol=1e-6)
 
 
+def test_curriculum_judges_a_shortened_first_episode_by_its_length(rough, stepped):
+    _, _, _, reset_from = rough
+    info = stepped.info["loco"]
+    # Both envs stood still under 1 m/s. Env 0 had the full 20 s (down a level); env 1 was
+    # desynchronised to start 1 s before the limit and had 1 s, too short to judge it slow.
+    qpos = stepped.pipeline_state.qpos.at[:2, :2].set(info.origin[:2, :2] + 0.4)
+    cmd = info.command.at[:2].set(jnp.array([1.0, 0.0, 0.0]))
+    lv = info.terrain_level.at[:2].set(1)
+    first = info.first_step.at[1].set(950)
+    loco = info.replace(command=cmd, terrain_level=lv, first_step=first, step=first + 50)
+    s = stepped.replace(pipeline_state=stepped.pipeline_state.replace(qpos=qpos),
+                        info={**stepped.info, "loco": loco})
+    levels = np.asarray(reset_from(s, jax.random.split(jax.random.PRNGKey(3), N))
+                        .info["loco"].terrain_level)
+    assert levels[0] == 0 and levels[1] == 1
+
+
 def test_randomisation_redrawn_at_every_reset(rough, stepped):
     _, _, _, reset_from = rough
     a = stepped.info["loco"].rand
@@ -121,3 +138,27 @@ def test_heavier_base_changes_the_dynamics(rough):
     # +5 kg sags more than -5 kg; weaker gains change the motion too
     assert z[1] < z[0] - 1e-3, z
     assert abs(z[3] - z[2]) > 1e-4, z
+
+
+def test_evaluation_covers_every_tile_and_reports_per_terrain(rough, tmp_path):
+    from jaxloco import evaluate as ev
+    from jaxloco import networks as nn
+    from jaxloco.export import export_policy
+    from jaxloco.normalizer import Normalizer
+    from jaxloco.numpy_policy import NumpyPolicy
+
+    env = rough[0]
+    params = {"actor": nn.mlp_init(jax.random.PRNGKey(0), (256, 8, 19), 0.01),
+              "log_std": jnp.zeros(19)}
+    policy = NumpyPolicy.load(export_policy(tmp_path / "p.npz", params, Normalizer.create(256),
+                                            env, "h1_rough"))
+    cells = SMALL.num_levels * SMALL.num_cols  # 21 tiles; 2 commands x 11 episodes = 22
+    report = ev.evaluate(env, policy, np.array([[0.5, 0, 0], [0, 0, 0]], np.float32), 11,
+                         steps=3)
+    types, levels = report["per_terrain_type"], report["per_level"]
+    assert set(types) == set(T.TYPES) and [r["level"] for r in levels] == [0, 1, 2]
+    assert sum(r["episodes"] for r in types.values()) == 22 > cells
+    assert [r["episodes"] for r in levels] == [8, 7, 7]  # tile i mod 21, levels fastest
+    for r in [*types.values(), *levels]:
+        assert 0.0 <= r["success_rate"] <= 1.0 and np.isfinite(r["distance_m"])
+    assert "level 2" in ev.format_table(report) and "random rough" in ev.format_table(report)

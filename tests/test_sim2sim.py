@@ -47,6 +47,36 @@ def test_native_observation_matches_mjx(flat_env, jit_env, policy_file):
         np.testing.assert_allclose(native, mjx_clean, atol=2e-5)
 
 
+def test_native_height_scan_matches_mjx_on_flat_ground(tmp_path):
+    """A policy with a height scan (h1_rough's observation) on the plane: native == MJX."""
+    import dataclasses
+
+    import mujoco
+
+    from jaxloco import networks as nn
+    from jaxloco.export import export_policy
+    from jaxloco.locomotion import EnvConfig, HeightScanConfig, LocomotionEnv
+    from jaxloco.normalizer import Normalizer
+    from jaxloco.numpy_policy import NumpyPolicy
+
+    env = LocomotionEnv(dataclasses.replace(EnvConfig(), height_scan=HeightScanConfig(True)))
+    size = env.observation_size["state"][0]
+    s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(1), 2))
+    s = jax.jit(jax.vmap(env.step))(s, jnp.full((2, 19), 0.2))
+    params = {"actor": nn.mlp_init(jax.random.PRNGKey(0), (size, 8, 19)), "log_std": jnp.zeros(19)}
+    policy = NumpyPolicy.load(export_policy(tmp_path / "p.npz", params, Normalizer.create(size),
+                                            env, "h1_scan"))
+    sim = NativeH1(policy, model=env.mj_model)
+    for i in range(2):
+        sim.data.qpos[:] = np.asarray(s.pipeline_state.qpos[i])
+        sim.data.qvel[:] = np.asarray(s.pipeline_state.qvel[i])
+        sim.last_action[:] = np.asarray(s.info["loco"].last_action[i])
+        mujoco.mj_forward(sim.model, sim.data)
+        native = sim.observation(np.asarray(s.info["loco"].command[i]))
+        np.testing.assert_allclose(native, np.asarray(s.obs["privileged_state"][i, :size]),
+                                   atol=2e-5)
+
+
 def test_policy_runs_in_the_stock_model(policy_file):
     from jaxloco.numpy_policy import NumpyPolicy
 
@@ -86,4 +116,4 @@ render(rep['qpos'], cmds, {str(out)!r})
     from PIL import Image
 
     with Image.open(out) as im:
-        assert im.n_frames >= 6 and im.size == (320, 240)
+        assert im.n_frames >= 6 and im.size == (256, 192)
