@@ -30,18 +30,28 @@ def main(argv: list[str] | None = None) -> int:
                         help="render the first episodes with the H1 meshes (.gif, or .mp4 with "
                         "imageio-ffmpeg); headless: MUJOCO_GL=egl or osmesa")
     parser.add_argument("--video-episodes", type=int, default=3)
+    parser.add_argument("--command", type=float, nargs=3, action="append",
+                        metavar=("VX", "VY", "WZ"),
+                        help="evaluate this command (m/s, m/s, rad/s) instead of the default "
+                        "grid; repeat for several")
     parser.add_argument("--backend", choices=("mjx", "mujoco"), default="mjx",
                         help="mujoco: sim-to-sim in native CPU MuJoCo with the stock H1 model "
                         "and the numpy runner (no JAX in the loop)")
     args = parser.parse_args(argv)
 
     import dataclasses
+    import os
 
+    if args.video:  # the GL backend is fixed when mujoco is first imported
+        os.environ.setdefault("MUJOCO_GL", "egl")
     import jax
 
     import envs
     from jaxloco import evaluate as ev
+    from jaxloco.experiment import enable_compilation_cache
     from jaxloco.numpy_policy import NumpyPolicy, PolicyFileError
+
+    enable_compilation_cache()
 
     path = args.policy / "policy.npz" if args.policy.is_dir() else args.policy
     try:
@@ -57,13 +67,15 @@ def main(argv: list[str] | None = None) -> int:
         from jaxloco.sim2sim import evaluate_native
 
         per = args.episodes or 1
-        commands = ev.command_grid()
+        commands = _commands(args)
         seconds = args.seconds or task.default_config().episode_length_s
         print(f"sim-to-sim: {path} in native MuJoCo (stock H1 scene), {len(commands)} commands "
               f"x {per} episodes of {seconds:.0f} s")
         report = evaluate_native(policy, commands, per, episode_s=seconds, seed=args.seed,
                                  record=args.video_episodes if args.video else 0)
         report["policy"], report["env"], report["backend"] = str(path), name, "mujoco"
+        report["settings"] = {"episode_s": seconds, "noise": False, "seed": args.seed,
+                              "device": "cpu (native MuJoCo)"}
         return _finish(report, commands, args, policy.meta["ctrl_dt"])
     env_config = ev.eval_env_config(task.default_config(), noise=args.noise)
     if args.seconds:
@@ -75,13 +87,23 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     gpu = jax.default_backend() == "gpu"
     per = args.episodes or (64 if gpu else 2)
-    commands = ev.command_grid()
+    commands = _commands(args)
     print(f"evaluating {path} on {name}: {len(commands)} commands x {per} episodes of "
           f"{env_config.episode_length_s:.0f} s on {jax.default_backend()}")
     report = ev.evaluate(env, policy, commands, per, seed=args.seed,
                          record=args.video_episodes if args.video else 0)
     report["policy"], report["env"], report["backend"] = str(path), name, "mjx"
+    report["settings"] = {"episode_s": env_config.episode_length_s, "noise": args.noise,
+                          "seed": args.seed, "device": jax.devices()[0].device_kind}
     return _finish(report, commands, args, env.dt)
+
+
+def _commands(args):
+    import numpy as np
+
+    from jaxloco import evaluate as ev
+
+    return np.array(args.command, np.float32) if args.command else ev.command_grid()
 
 
 def _finish(report, commands, args, ctrl_dt) -> int:

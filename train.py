@@ -45,6 +45,8 @@ def main(argv: list[str] | None = None) -> int:
     from jaxloco import config as cfglib
     from jaxloco import experiment
 
+    experiment.enable_compilation_cache()
+
     try:
         if args.resume:
             config = experiment.load_config(args.resume)

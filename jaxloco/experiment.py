@@ -53,6 +53,22 @@ CPU_PRESET = (
 )
 
 
+def enable_compilation_cache() -> str | None:
+    """Keep compiled XLA programs on disk so that a rerun, a resume or an eval of the same
+    config skips most of its compile. JAXLOCO_COMPILATION_CACHE sets the folder (default
+    ~/.cache/jaxloco/xla); an empty value or "off" leaves the cache off. The folder is
+    trusted code: keep it private."""
+    import os
+
+    path = os.environ.get("JAXLOCO_COMPILATION_CACHE",
+                          str(Path.home() / ".cache" / "jaxloco" / "xla"))
+    if not path or path.lower() == "off":
+        return None
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    return path
+
+
 class TrainingDiverged(RuntimeError):
     """NaN or inf in the training metrics; the last good checkpoint is kept."""
 
@@ -110,6 +126,7 @@ class _Logger:
                 self.tb.add_scalar(k, v, iteration * self.per_iter)
 
     def progress(self, iteration: int, metrics: dict[str, float], sps: float) -> None:
+        self.jsonl.flush()  # once per call: a killed run keeps its log up to the last call
         if self.quiet:
             return
         done = iteration / self.total
@@ -144,7 +161,12 @@ def _host_metrics(metrics: dict[str, jax.Array]) -> list[dict[str, float]]:
     """Stacked [K] metrics of one call -> K rows of floats."""
     arrays = {k: to_host(v) for k, v in metrics.items()}
     k = len(next(iter(arrays.values())))
-    return [{name: float(a[i]) for name, a in arrays.items()} for i in range(k)]
+    rows = [{name: float(a[i]) for name, a in arrays.items()} for i in range(k)]
+    for row in rows:
+        if row.get("episode/count", 1) == 0:  # no episode ended: no episode statistics
+            for name in [n for n in row if n.startswith("episode/") and n != "episode/count"]:
+                del row[name]
+    return rows
 
 
 MILESTONES = {
@@ -212,8 +234,11 @@ def run(config: ExperimentConfig, run_dir: Path, resume: bool = False, quiet: bo
 
     def export() -> Path:
         host = jax.tree.map(to_host, (state.params, state.policy_norm))
+        done = int(to_host(state.iteration))
         return export_policy(run_dir / "policy.npz", host[0], host[1], env, config.env_name,
-                             config.ppo.normalize_observations)
+                             config.ppo.normalize_observations,
+                             extra={"iteration": done,
+                                    "env_steps": done * trainer.steps_per_iteration})
 
     try:
         while iteration < total and not (limit_s and time.time() - start > limit_s):
@@ -235,7 +260,7 @@ def run(config: ExperimentConfig, run_dir: Path, resume: bool = False, quiet: bo
                 wall = wall_offset + time.time() - start
                 logger.log(iteration, row, wall)
                 _milestones(milestones, row, wall, iteration * trainer.steps_per_iteration)
-                last_row = row
+                last_row = {**last_row, **row}  # episode stats: the latest that exist
             logger.progress(iteration, last_row, sps)
             if on_call is not None:
                 on_call(iteration, last_row)

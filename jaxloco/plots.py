@@ -26,24 +26,30 @@ def plot_run(run_dir: str | Path, out: str | Path | None = None) -> Path:
     rows = [json.loads(l) for l in (run_dir / "metrics.jsonl").read_text().splitlines() if l]
     if not rows:
         raise ValueError(f"{run_dir}/metrics.jsonl is empty")
-    steps = [r["env_steps"] / 1e6 for r in rows]
     terms = sorted(k for k in rows[-1] if k.startswith("episode/reward/"))
     fig, axes = plt.subplots(3, 3, figsize=(14, 10))
+    def series(key, x="env_steps", scale=1e-6):
+        # Episode statistics exist only for iterations in which an episode ended (older
+        # logs wrote zeros there: skip those rows too).
+        kept = [r for r in rows if key in r and (not key.startswith("episode/")
+                                                 or r.get("episode/count", 1) > 0)]
+        return [r[x] * scale for r in kept], [r[key] for r in kept]
+
     for ax, (key, title) in zip(axes.flat, PANELS):
-        if key in rows[-1]:
-            ax.plot(steps, [r[key] for r in rows])
+        ax.plot(*series(key))
         ax.set_title(title)
         ax.set_xlabel("env steps (M)")
     for ax in axes.flat[len(PANELS):len(PANELS) + 1]:
         for key in terms:
-            ax.plot(steps, [r[key] for r in rows], label=key.removeprefix("episode/reward/"))
+            ax.plot(*series(key), label=key.removeprefix("episode/reward/"))
         ax.set_title("per-episode reward terms")
         ax.legend(fontsize=6)
-    if "rollout/terrain_level" in rows[-1]:
-        axes.flat[-2].plot(steps, [r["rollout/terrain_level"] for r in rows])
+    if any("rollout/terrain_level" in r for r in rows):
+        axes.flat[-2].plot(*series("rollout/terrain_level"))
         axes.flat[-2].set_title("mean terrain level")
-    wall = [r["wall_s"] / 60 for r in rows]
-    axes.flat[-1].plot(wall, [r["episode/return"] for r in rows])
+    else:
+        axes.flat[-2].axis("off")
+    axes.flat[-1].plot(*series("episode/return", "wall_s", 1 / 60))
     axes.flat[-1].set_title("return vs wall-clock")
     axes.flat[-1].set_xlabel("minutes")
     fig.tight_layout()

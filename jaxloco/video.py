@@ -18,12 +18,14 @@ from jaxloco.sim2sim import stock_scene
 
 
 def render(qpos_episodes: Sequence[np.ndarray], commands: Sequence[np.ndarray], path: str | Path,
-           ctrl_dt: float = 0.02, fps: int = 25, size: tuple[int, int] = (320, 240)) -> Path:
+           ctrl_dt: float = 0.02, fps: int = 10, size: tuple[int, int] = (256, 192)) -> Path:
     """qpos_episodes: per episode a [T, nq] array in Menagerie's qpos layout."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     from PIL import Image, ImageDraw
 
     model = mujoco.MjModel.from_xml_path(str(stock_scene()))
+    model.vis.headlight.ambient[:] = 0.8  # the H1 is dark: light it from the camera
+    model.vis.headlight.diffuse[:] = 0.8
     data = mujoco.MjData(model)
     width, height = size
     renderer = mujoco.Renderer(model, height, width)
@@ -46,6 +48,9 @@ def render(qpos_episodes: Sequence[np.ndarray], commands: Sequence[np.ndarray], 
     if not frames:
         raise ValueError("no frames to render")
     if path.suffix.lower() == ".gif":
+        # One small palette without dithering keeps a GIF of a few seconds near a megabyte.
+        palette = frames[len(frames) // 2].quantize(colors=64, dither=Image.Dither.NONE)
+        frames = [f.quantize(palette=palette, dither=Image.Dither.NONE) for f in frames]
         frames[0].save(path, save_all=True, append_images=frames[1:], duration=int(1000 / fps),
                        loop=0)
     else:

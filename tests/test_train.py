@@ -41,14 +41,27 @@ def test_run_writes_everything(straight_run):
     rows = _rows(run_dir)
     assert [r["iteration"] for r in rows] == [1, 2, 3, 4]
     assert rows[-1]["env_steps"] == 4 * 8 * 4
-    for key in ("train/policy_loss", "train/kl", "episode/return", "episode/fall_rate",
-                "episode/reward/track_lin_vel_xy_exp", "rollout/lin_vel_error",
+    for key in ("train/policy_loss", "train/kl", "episode/count", "rollout/lin_vel_error",
                 "perf/env_steps_per_s"):
         assert key in rows[-1]
+    for row in rows:  # episode statistics exactly where an episode ended
+        ended = row["episode/count"] > 0
+        for key in ("episode/return", "episode/fall_rate", "episode/reward/track_lin_vel_xy_exp"):
+            assert (key in row) == ended
     assert all(np.isfinite(v) for v in rows[-1].values())
     assert sorted(p.name for p in (run_dir / "checkpoints").iterdir()) == ["2", "4"]
     saved = experiment.load_config(run_dir)
     assert saved == tiny_config()
+
+
+def test_episode_statistics_only_where_episodes_ended():
+    from jaxloco.experiment import _host_metrics
+
+    rows = _host_metrics({"episode/count": np.array([0.0, 3.0]),
+                          "episode/return": np.array([0.0, 5.0]),
+                          "train/kl": np.array([0.1, 0.2])})
+    assert rows == [{"episode/count": 0.0, "train/kl": 0.1},
+                    {"episode/count": 3.0, "episode/return": 5.0, "train/kl": 0.2}]
 
 
 def test_resume_continues_exactly(straight_run, tmp_path):
