@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
         from jaxloco.sim2sim import evaluate_native
 
         per = args.episodes or 1
-        commands = _commands(args)
+        commands = _commands(args, task)
         seconds = args.seconds or task.default_config().episode_length_s
         print(f"sim-to-sim: {path} in native MuJoCo (stock H1 scene), {len(commands)} commands "
               f"x {per} episodes of {seconds:.0f} s")
@@ -87,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     gpu = jax.default_backend() == "gpu"
     per = args.episodes or (64 if gpu else 2)
-    commands = _commands(args)
+    commands = _commands(args, task)
     print(f"evaluating {path} on {name}: {len(commands)} commands x {per} episodes of "
           f"{env_config.episode_length_s:.0f} s on {jax.default_backend()}")
     report = ev.evaluate(env, policy, commands, per, seed=args.seed,
@@ -98,12 +98,14 @@ def main(argv: list[str] | None = None) -> int:
     return _finish(report, commands, args, env.dt)
 
 
-def _commands(args):
+def _commands(args, task):
     import numpy as np
 
     from jaxloco import evaluate as ev
 
-    return np.array(args.command, np.float32) if args.command else ev.command_grid()
+    if args.command:
+        return np.array(args.command, np.float32)
+    return ev.command_grid(ev.grid_for(task.default_config().commands))
 
 
 def _finish(report, commands, args, ctrl_dt) -> int:

@@ -28,6 +28,22 @@ DEFAULT_GRID = {
 }
 
 
+def grid_for(commands: Any) -> dict[str, tuple[float, ...]]:
+    """The evaluation grid of a task's command ranges (a CommandConfig): standing, half and
+    full forward speed, both lateral extremes where the task commands lateral velocity, and
+    turning at +-0.5 rad/s (within the yaw-rate range). The H1 tasks give DEFAULT_GRID."""
+    def ends(lo: float, hi: float) -> tuple[float, ...]:
+        return tuple(sorted({0.0, *(v for v in (lo, hi) if v != 0.0)}))
+
+    x_lo, x_hi = commands.lin_vel_x
+    w_lo, w_hi = commands.ang_vel_z
+    return {
+        "lin_vel_x": tuple(sorted({0.0, *(v for v in (x_lo, x_hi / 2, x_hi) if v != 0.0)})),
+        "lin_vel_y": ends(*commands.lin_vel_y),
+        "ang_vel_z": ends(max(w_lo, -0.5), min(w_hi, 0.5)),
+    }
+
+
 def command_grid(grid: dict[str, tuple[float, ...]] = DEFAULT_GRID) -> np.ndarray:
     """[C, 3] commands: the product of the per-axis values."""
     return np.array(list(itertools.product(grid["lin_vel_x"], grid["lin_vel_y"],

@@ -41,3 +41,16 @@ def test_unknown_env():
 
     with pytest.raises(KeyError, match="unknown env 'h1_moon'"):
         envs.get_task("h1_moon")
+
+
+def test_evaluation_grid_follows_the_task_commands():
+    import dataclasses
+
+    from jaxloco.evaluate import DEFAULT_GRID, grid_for
+    from jaxloco.locomotion import CommandConfig
+
+    assert grid_for(CommandConfig()) == DEFAULT_GRID  # H1: forward 0..1, no lateral
+    wide = dataclasses.replace(CommandConfig(), lin_vel_x=(-1.0, 2.0), lin_vel_y=(-0.5, 0.5),
+                               ang_vel_z=(-0.3, 1.0))
+    assert grid_for(wide) == {"lin_vel_x": (-1.0, 0.0, 1.0, 2.0), "lin_vel_y": (-0.5, 0.0, 0.5),
+                              "ang_vel_z": (-0.3, 0.0, 0.5)}
