@@ -11,7 +11,7 @@ left() { echo $(( start + budget - $(date +%s) )); }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > $OUT/gpu.txt
 export JAX_DEFAULT_MATMUL_PRECISION=${PRECISION:-highest}
 if [ -n "${BENCH:-}" ]; then
-  timeout ${BENCH_S:-200} python3 bench/throughput.py --env $task --num-envs $BENCH \
+  timeout ${BENCH_S:-300} python3 bench/throughput.py --env $task --num-envs $BENCH \
     --train-envs ${TRAIN_ENVS:-8192} --precision $JAX_DEFAULT_MATMUL_PRECISION --train-calls 2 \
     --out $OUT/bench_$task.json "$@" 2>&1 | grep -v -i warp
   echo "bench done, $(left) s left"
