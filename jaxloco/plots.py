@@ -26,7 +26,7 @@ def plot_run(run_dir: str | Path, out: str | Path | None = None) -> Path:
     rows = [json.loads(l) for l in (run_dir / "metrics.jsonl").read_text().splitlines() if l]
     if not rows:
         raise ValueError(f"{run_dir}/metrics.jsonl is empty")
-    terms = sorted(k for k in rows[-1] if k.startswith("episode/reward/"))
+    terms = sorted({k for r in rows for k in r if k.startswith("episode/reward/")})
     fig, axes = plt.subplots(3, 3, figsize=(14, 10))
     def series(key, x="env_steps", scale=1e-6):
         # Episode statistics exist only for iterations in which an episode ended (older
