@@ -35,6 +35,11 @@ class RunConfig:
     """Stop (with a checkpoint) after this much training wall-clock; 0 means no limit."""
     devices: int = 1
     """Devices to train on, data-parallel (0: every device of every host)."""
+    checkpoint_envs: bool = True
+    """Checkpoints hold every env's physics state (exact resume; ~100 kB per env). false:
+    only the learner and each env's curriculum state (terrain level and type, command
+    range); a resume starts fresh episodes on those levels. Megabytes instead of about a
+    gigabyte at 8192 envs."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -190,7 +195,9 @@ def run(config: ExperimentConfig, run_dir: Path, resume: bool = False, quiet: bo
 
     Each call of the jitted step runs ``ppo.iterations_per_call`` iterations. Checkpoints
     hold the full TrainState (networks, optimiser, normalisers, envs, rng, iteration), so a
-    resumed run on the same device continues exactly as if it had not stopped.
+    resumed run on the same device continues exactly as if it had not stopped; with
+    ``run.checkpoint_envs=false`` they hold the learner and the curricula only, and a resume
+    starts fresh episodes.
     """
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -205,8 +212,12 @@ def run(config: ExperimentConfig, run_dir: Path, resume: bool = False, quiet: bo
     compile_start = time.time()
     init = jax.jit(trainer.init)
     state = trainer.place(init(jax.random.PRNGKey(config.run.seed)))
+    lean = not config.run.checkpoint_envs
     if resume:
-        state = ckpt.restore(state)
+        if lean:
+            state = trainer.rebuild(ckpt.restore(trainer.lean(state)))
+        else:
+            state = ckpt.restore(state)
         print(f"resumed {run_dir} at iteration {int(to_host(state.iteration))}")
     else:
         _write_json(run_dir / "config.json", cfglib.to_dict(config))
@@ -267,7 +278,7 @@ def run(config: ExperimentConfig, run_dir: Path, resume: bool = False, quiet: bo
             out_of_time = limit_s and time.time() - start > limit_s
             if (iteration - last_ckpt >= config.run.checkpoint_every or iteration >= total
                     or out_of_time):
-                ckpt.save(iteration, state)
+                ckpt.save(iteration, trainer.lean(state) if lean else state)
                 last_ckpt = iteration
                 export()  # a killed run still leaves the policy of its last checkpoint
     finally:

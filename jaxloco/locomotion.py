@@ -329,6 +329,17 @@ class LocomotionEnv(Env):
                                                  cfg.curriculum.command_limit)
         return self._reset(rng, level, info.terrain_type, cmd_range)
 
+    def curriculum_state(self, state: State) -> dict[str, jax.Array]:
+        """What an env's next episode inherits from its past ones (see reset_with_curriculum)."""
+        info: LocoInfo = state.info["loco"]
+        return {"terrain_level": info.terrain_level, "terrain_type": info.terrain_type,
+                "command_range_x": info.command_range_x}
+
+    def reset_with_curriculum(self, rng: jax.Array, curriculum: dict[str, jax.Array]) -> State:
+        """A fresh episode at a saved curriculum state (resuming from a lean checkpoint)."""
+        return self._reset(rng, curriculum["terrain_level"], curriculum["terrain_type"],
+                           curriculum["command_range_x"])
+
     def reset_on_tile(self, rng: jax.Array, level: jax.Array, column: jax.Array) -> State:
         """A fresh episode on terrain tile (level, column) (evaluation; needs terrain)."""
         if self.terrain is None:

@@ -134,3 +134,45 @@ def test_corrupt_policy_file_is_named(tmp_path):
         NumpyPolicy.load(bad)
     with pytest.raises(PolicyFileError, match="no policy file"):
         NumpyPolicy.load(tmp_path / "missing.npz")
+
+
+def _size(path):
+    return sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
+
+
+def test_lean_checkpoint_keeps_learner_and_curriculum(tmp_path, straight_run):
+    from jaxloco.checkpoint import Checkpointer
+    from jaxloco.ppo import make_train
+
+    config = tiny_config("run.checkpoint_envs=false")
+    trainer = make_train(config.ppo, experiment.build_env(config))
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(3))
+    loco = state.env_state.info["loco"]
+    widened = loco.replace(command_range_x=loco.command_range_x.at[0].set(jnp.array([-0.5, 1.5])))
+    state = state.replace(env_state=state.env_state.replace(
+        info={**state.env_state.info, "loco": widened}))
+    ckpt = Checkpointer(tmp_path / "lean")
+    ckpt.save(7, trainer.lean(state))
+    back = trainer.rebuild(ckpt.restore(trainer.lean(state)))
+    ckpt.close()
+    for a, b in zip(jax.tree.leaves(state.params), jax.tree.leaves(back.params)):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(back.env_state.info["loco"].command_range_x,
+                                  widened.command_range_x)
+    # fresh episodes: new initial states, zeroed episode sums
+    assert not np.allclose(back.env_state.pipeline_state.qpos, state.env_state.pipeline_state.qpos)
+    assert float(jnp.sum(jnp.abs(back.episode.ret))) == 0.0
+    # a lean checkpoint is a small fraction of a full one
+    full = straight_run[0] / "checkpoints" / "4"
+    assert _size(tmp_path / "lean") < 0.2 * _size(full)
+
+
+def test_lean_run_resumes(tmp_path):
+    run_dir = tmp_path / "lean_run"
+    experiment.run(tiny_config("run.checkpoint_envs=false", "ppo.num_iterations=2"), run_dir,
+                   quiet=True)
+    config = cfglib.override(experiment.load_config(run_dir), ["ppo.num_iterations=4"])
+    summary = experiment.run(config, run_dir, resume=True, quiet=True)
+    assert summary["iterations"] == 4
+    assert [r["iteration"] for r in _rows(run_dir)] == [1, 2, 3, 4]
+    assert NumpyPolicy.load(run_dir / "policy.npz").meta["iteration"] == 4

@@ -134,7 +134,18 @@ class Trainer:
     train_step: Callable[[TrainState], tuple[TrainState, dict[str, jax.Array]]]
     iteration: Callable[[TrainState], tuple[TrainState, dict[str, jax.Array]]]
     train: Callable[[jax.Array], tuple[TrainState, dict[str, jax.Array]]]
+    rebuild: Callable[[TrainState], TrainState]
+    """A TrainState from a ``lean`` one: fresh envs that keep their curriculum state."""
     mesh: Mesh | None = None
+
+    def lean(self, state: TrainState) -> TrainState:
+        """The state without the envs' physics: the learner (networks, optimiser,
+        normalisers, rng, iteration) and each env's curriculum state (terrain level and
+        type, command range) where the env has one. Megabytes instead of the ~100 kB per env
+        of a full MJX state; ``rebuild`` turns it back into a TrainState."""
+        curriculum = getattr(self.env, "curriculum_state", None)
+        envs = jax.vmap(curriculum)(state.env_state) if curriculum else {}
+        return state.replace(env_state=envs, episode={})
 
     def place(self, state: TrainState) -> TrainState:
         """Lay a global TrainState out over the mesh (identity without one).
@@ -359,6 +370,19 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
                         lr=lr, iteration=ts.iteration + 1)
         return ts, metrics
 
+    def rebuild(lean: TrainState) -> TrainState:
+        keys = jax.random.split(jax.random.fold_in(lean.rng, lean.iteration), 2 * cfg.num_envs)
+        if hasattr(env, "reset_with_curriculum"):
+            env_state = jax.vmap(env.reset_with_curriculum)(keys[:cfg.num_envs], lean.env_state)
+        else:
+            env_state = v_reset(keys[:cfg.num_envs])
+        if cfg.desynchronize and hasattr(env, "desynchronize"):
+            env_state = jax.vmap(env.desynchronize)(env_state, keys[cfg.num_envs:])
+        zeros = jnp.zeros(cfg.num_envs)
+        episode = EpisodeStats(ret=zeros, length=zeros,
+                               terms={k: zeros for k in env_state.metrics if k.startswith("reward/")})
+        return lean.replace(env_state=env_state, episode=episode)
+
     def many(ts: TrainState) -> tuple[TrainState, dict[str, jax.Array]]:
         return jax.lax.scan(lambda s, _: iteration(s), ts, None, length=cfg.iterations_per_call)
 
@@ -368,7 +392,8 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
 
     if mesh is None:
         return Trainer(config=cfg, env=env, init=init, iteration=iteration,
-                       train_step=jax.jit(many, donate_argnums=0), train=train)
+                       train_step=jax.jit(many, donate_argnums=0), train=train,
+                       rebuild=jax.jit(rebuild))
     specs = state_specs(jax.eval_shape(init, jax.random.PRNGKey(0)))
     sharded = jax.shard_map(many, mesh=mesh, in_specs=(specs,), out_specs=(specs, P()),
                             check_vma=False)
@@ -378,7 +403,7 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
     step = jax.jit(sharded, in_shardings=(shardings,),
                    out_shardings=(shardings, NamedSharding(mesh, P())), donate_argnums=0)
     return Trainer(config=cfg, env=env, init=init, iteration=iteration, train_step=step,
-                   train=train, mesh=mesh)
+                   train=train, rebuild=jax.jit(rebuild, out_shardings=shardings), mesh=mesh)
 
 
 def state_specs(state: TrainState) -> TrainState:
