@@ -5,6 +5,9 @@
 # 1. bench/throughput.py: raw env steps/s at each BENCH size, training rate at TRAIN_ENVS;
 # 2. train.py on TASK for the time that is left (policy.npz exported at every checkpoint);
 # 3. eval.py over EVAL_EPISODES vmapped episodes, if time remains.
+# Runs longer than one call: pass run.checkpoint_envs=false; the run directory comes back as
+# $OUT/run.tar (without TensorBoard events); carry it (e.g. as .carry/run.tar) and set
+# RESUME_TAR=.carry/run.tar on the next call to continue it with train.py --resume.
 set -u
 start=$(date +%s); budget=${BUDGET:-560}; task=${TASK:-h1_flat}
 left() { echo $(( start + budget - $(date +%s) )); }
@@ -20,13 +23,19 @@ run=/tmp/run; eval_s=${EVAL_S:-70}
 train_s=$(( $(left) - eval_s - 25 ))
 minutes=$(python3 -c "print(max(0.5, ($train_s - ${COMPILE_S:-90}) / 60))")
 echo "training $task for $minutes min (hard limit $train_s s)"
-timeout $train_s python3 train.py --env $task --run-dir $run run.max_minutes=$minutes \
+if [ -n "${RESUME_TAR:-}" ]; then
+  rm -rf $run && tar -xf $RESUME_TAR -C /tmp && start_args="--resume $run"
+else
+  start_args="--env $task --run-dir $run"
+fi
+timeout $train_s python3 train.py $start_args run.max_minutes=$minutes \
   run.checkpoint_every=${CKPT_EVERY:-100} "$@" 2>&1 | grep -v -i warp | tr '\r' '\n' \
   | awk 'NR%20==0 || /rror|{|}|policy|training/' | tail -40
 mkdir -p $OUT/run && cp $run/*.json* $run/*.npz $run/*.png $OUT/run/ 2>/dev/null
+tar -cf $OUT/run.tar -C /tmp --exclude run/tb run
 echo "training done, $(left) s left"
 if [ $(left) -gt 30 ] && [ -f $run/policy.npz ]; then
   timeout $(( $(left) - 10 )) python3 eval.py --env $task --policy $run/policy.npz \
-    --episodes ${EVAL_EPISODES:-4096} --json $OUT/run/eval.json 2>&1 | grep -v -i warp | tail -30
+    --episodes ${EVAL_EPISODES:-512} --json $OUT/run/eval.json 2>&1 | grep -v -i warp | tail -30
 fi
 echo "end, $(left) s left"

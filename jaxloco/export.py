@@ -60,5 +60,6 @@ def export_policy(path: str | Path, params: dict[str, Any], policy_norm: Any, en
     os.close(fd)
     with open(tmp, "wb") as f:
         np.savez(f, **arrays)
+    os.chmod(tmp, 0o644)  # mkstemp makes it private; a policy file is meant to be shared
     os.replace(tmp, path)
     return path
