@@ -73,10 +73,8 @@ def main(argv: list[str] | None = None) -> int:
               f"x {per} episodes of {seconds:.0f} s")
         report = evaluate_native(policy, commands, per, episode_s=seconds, seed=args.seed,
                                  record=args.video_episodes if args.video else 0)
-        report["policy"], report["env"], report["backend"] = str(path), name, "mujoco"
-        report["settings"] = {"episode_s": seconds, "noise": False, "seed": args.seed,
-                              "device": "cpu (native MuJoCo)"}
-        return _finish(report, commands, args, policy.meta["ctrl_dt"])
+        return _finish(report, commands, args, policy.meta["ctrl_dt"], path, name, "mujoco",
+                       {"episode_s": seconds, "noise": False, "device": "cpu (native MuJoCo)"})
     env_config = ev.eval_env_config(task.default_config(), noise=args.noise)
     if args.seconds:
         env_config = dataclasses.replace(env_config, episode_length_s=args.seconds)
@@ -92,10 +90,9 @@ def main(argv: list[str] | None = None) -> int:
           f"{env_config.episode_length_s:.0f} s on {jax.default_backend()}")
     report = ev.evaluate(env, policy, commands, per, seed=args.seed,
                          record=args.video_episodes if args.video else 0)
-    report["policy"], report["env"], report["backend"] = str(path), name, "mjx"
-    report["settings"] = {"episode_s": env_config.episode_length_s, "noise": args.noise,
-                          "seed": args.seed, "device": jax.devices()[0].device_kind}
-    return _finish(report, commands, args, env.dt)
+    return _finish(report, commands, args, env.dt, path, name, "mjx",
+                   {"episode_s": env_config.episode_length_s, "noise": args.noise,
+                    "device": jax.devices()[0].device_kind})
 
 
 def _commands(args, task):
@@ -108,11 +105,13 @@ def _commands(args, task):
     return ev.command_grid(ev.grid_for(task.default_config().commands))
 
 
-def _finish(report, commands, args, ctrl_dt) -> int:
-    """Print the table, write the JSON and the video."""
+def _finish(report, commands, args, ctrl_dt, path, name, backend, settings) -> int:
+    """Label the report, print the table, write the JSON and the video."""
     from jaxloco import evaluate as ev
 
     qpos = report.pop("qpos", None)
+    report["policy"], report["env"], report["backend"] = str(path), name, backend
+    report["settings"] = {**settings, "seed": args.seed}
     print(ev.format_table(report))
     if args.json:
         args.json.write_text(json.dumps(report, indent=2))

@@ -90,8 +90,9 @@ def evaluate(env: Any, policy: NumpyPolicy, commands: np.ndarray, episodes_per_c
     if terrain is not None:
         n_levels = env.config.terrain.num_levels
         tile = np.arange(n) % (n_levels * env.config.terrain.num_cols)
-        levels, columns = jnp.asarray(tile % n_levels), jnp.asarray(tile // n_levels)
-        reset = lambda keys: jax.vmap(env.reset_on_tile)(keys, levels, columns)
+        levels, columns = tile % n_levels, tile // n_levels
+        reset = lambda keys: jax.vmap(env.reset_on_tile)(keys, jnp.asarray(levels),
+                                                         jnp.asarray(columns))
     else:
         reset = jax.vmap(env.reset)
 
@@ -134,8 +135,7 @@ def evaluate(env: Any, policy: NumpyPolicy, commands: np.ndarray, episodes_per_c
     if terrain is not None:
         from jaxloco.terrain import TYPES
 
-        tiles = {"level": np.asarray(levels),
-                 "type": np.array([TYPES[t] for t in terrain.types])[np.asarray(columns)]}
+        tiles = {"level": levels, "type": np.array([TYPES[t] for t in terrain.types])[columns]}
     report = summarize(acc, commands, episodes_per_command, env.dt, tiles)
     if record:
         report["qpos"] = [traj[: int(acc["steps"][i]), k] for k, i in enumerate(recorded)]

@@ -231,6 +231,16 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
         x = norm.apply(critic_obs) if cfg.normalize_observations else critic_obs
         return nn.mlp_apply(params["critic"], x)[..., 0]
 
+    def start_envs(env_state: State, phase_keys: jax.Array) -> tuple[State, EpisodeStats]:
+        """Freshly reset envs, desynchronised (if the env can be), with empty episode sums.
+        phase_keys: [num_envs] keys of the desynchronisation draws."""
+        if cfg.desynchronize and hasattr(env, "desynchronize"):
+            env_state = jax.vmap(env.desynchronize)(env_state, phase_keys)
+        zeros = jnp.zeros(cfg.num_envs)
+        episode = EpisodeStats(ret=zeros, length=zeros,
+                               terms={k: zeros for k in env_state.metrics if k.startswith("reward/")})
+        return env_state, episode
+
     def init(rng: jax.Array) -> TrainState:
         k_actor, k_critic, k_env, k_phase, rng = jax.random.split(rng, 5)
         params = {
@@ -238,13 +248,8 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
             "critic": nn.mlp_init(k_critic, (critic_size, *cfg.critic_hidden, 1)),
             "log_std": jnp.full((act_size,), jnp.log(cfg.init_std), jnp.float32),
         }
-        env_state = v_reset(jax.random.split(k_env, cfg.num_envs))
-        if cfg.desynchronize and hasattr(env, "desynchronize"):
-            env_state = jax.vmap(env.desynchronize)(env_state,
-                                                    jax.random.split(k_phase, cfg.num_envs))
-        zeros = jnp.zeros(cfg.num_envs)
-        episode = EpisodeStats(ret=zeros, length=zeros,
-                               terms={k: zeros for k in env_state.metrics if k.startswith("reward/")})
+        env_state, episode = start_envs(v_reset(jax.random.split(k_env, cfg.num_envs)),
+                                        jax.random.split(k_phase, cfg.num_envs))
         return TrainState(params=params, opt_state=optimizer.init(params),
                           policy_norm=Normalizer.create(policy_size),
                           critic_norm=Normalizer.create(critic_size), env_state=env_state,
@@ -376,11 +381,7 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
             env_state = jax.vmap(env.reset_with_curriculum)(keys[:cfg.num_envs], lean.env_state)
         else:
             env_state = v_reset(keys[:cfg.num_envs])
-        if cfg.desynchronize and hasattr(env, "desynchronize"):
-            env_state = jax.vmap(env.desynchronize)(env_state, keys[cfg.num_envs:])
-        zeros = jnp.zeros(cfg.num_envs)
-        episode = EpisodeStats(ret=zeros, length=zeros,
-                               terms={k: zeros for k in env_state.metrics if k.startswith("reward/")})
+        env_state, episode = start_envs(env_state, keys[cfg.num_envs:])
         return lean.replace(env_state=env_state, episode=episode)
 
     def many(ts: TrainState) -> tuple[TrainState, dict[str, jax.Array]]:
