@@ -32,7 +32,11 @@ timeout $train_s python3 train.py $start_args run.max_minutes=$minutes \
   run.checkpoint_every=${CKPT_EVERY:-100} "$@" 2>&1 | grep -v -i warp | tr '\r' '\n' \
   | awk 'NR%20==0 || /rror|{|}|policy|training/' | tail -40
 mkdir -p $OUT/run && cp $run/*.json* $run/*.npz $run/*.png $OUT/run/ 2>/dev/null
-tar -cf $OUT/run.tar -C /tmp --exclude run/tb run
+# Only a run that can come back (files from $OUT: 16 MiB each) is archived: full checkpoints
+# (run.checkpoint_envs=true) are about 1 GB at 8192 envs and would only cost time here.
+if [ "$(du -sm --apparent-size --exclude tb $run | cut -f1)" -lt 16 ]; then
+  tar -cf $OUT/run.tar -C /tmp --exclude run/tb run
+fi
 echo "training done, $(left) s left"
 if [ $(left) -gt 30 ] && [ -f $run/policy.npz ]; then
   timeout $(( $(left) - 10 )) python3 eval.py --env $task --policy $run/policy.npz \
