@@ -136,6 +136,12 @@ class Trainer:
     train: Callable[[jax.Array], tuple[TrainState, dict[str, jax.Array]]]
     rebuild: Callable[[TrainState], TrainState]
     """A TrainState from a ``lean`` one: fresh envs that keep their curriculum state."""
+    rollout: Callable[..., Any]
+    """(state, rng) -> (env_state, episode, finished, trajectory, step metrics): the unroll
+    with auto-reset, un-jitted (one device). The two halves of ``iteration``, for profiling."""
+    update: Callable[..., Any]
+    """(state, trajectory, rng) -> (params, opt_state, lr, stats): GAE and the epochs x
+    minibatches of PPO updates, un-jitted (one device)."""
     mesh: Mesh | None = None
 
     def lean(self, state: TrainState) -> TrainState:
@@ -394,7 +400,7 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
     if mesh is None:
         return Trainer(config=cfg, env=env, init=init, iteration=iteration,
                        train_step=jax.jit(many, donate_argnums=0), train=train,
-                       rebuild=jax.jit(rebuild))
+                       rebuild=jax.jit(rebuild), rollout=rollout, update=update)
     specs = state_specs(jax.eval_shape(init, jax.random.PRNGKey(0)))
     sharded = jax.shard_map(many, mesh=mesh, in_specs=(specs,), out_specs=(specs, P()),
                             check_vma=False)
@@ -404,7 +410,8 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
     step = jax.jit(sharded, in_shardings=(shardings,),
                    out_shardings=(shardings, NamedSharding(mesh, P())), donate_argnums=0)
     return Trainer(config=cfg, env=env, init=init, iteration=iteration, train_step=step,
-                   train=train, rebuild=jax.jit(rebuild, out_shardings=shardings), mesh=mesh)
+                   train=train, rebuild=jax.jit(rebuild, out_shardings=shardings),
+                   rollout=rollout, update=update, mesh=mesh)
 
 
 def state_specs(state: TrainState) -> TrainState:
