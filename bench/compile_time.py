@@ -6,7 +6,8 @@
 Each part is traced and lowered, then compiled by XLA, on its own (one device):
 
 - env_step: a lax.scan of the vmapped env step (what bench/throughput.py's raw rate runs);
-- env_reset_block: the vmapped ``reset_from`` of one auto-reset block (capacity envs);
+- env_reset_block: the vmapped ``reset_from`` of one auto-reset block (capacity envs), and
+  env_reset_block_full_forward: the same with the full ``mjx.forward`` resets used to run;
 - rollout: the unroll with policy, critic and auto-reset (trainer.rollout);
 - update: GAE and the epochs x minibatches of PPO updates on one unroll (trainer.update);
 - train_step: the whole jitted call (``iterations_per_call`` iterations in a lax.scan),
@@ -119,6 +120,17 @@ def main() -> int:
         row.update(capacity=capacity,
                    run_s=_run_time(compiled, lambda: (block, keys), args.calls))
         report("env_reset_block", row)
+        # The same block with the full mjx.forward that resets ran before (for comparison).
+        from mujoco import mjx
+
+        place, type(env)._place = type(env)._place, staticmethod(mjx.forward)
+        try:
+            compiled, row = _compile(jax.jit(jax.vmap(env.reset_from)), block, keys)
+        finally:
+            type(env)._place = place
+        row.update(capacity=capacity,
+                   run_s=_run_time(compiled, lambda: (block, keys), args.calls))
+        report("env_reset_block_full_forward", row)
     traj = None
     if "rollout" in args.parts or "update" in args.parts:
         compiled, row = _compile(jax.jit(trainer.rollout), state, key)

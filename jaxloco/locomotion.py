@@ -376,7 +376,7 @@ class LocomotionEnv(Env):
         rand = dr.sample(cfg.randomization if cfg.randomization_enabled
                          else _NO_RANDOMIZATION, k_rand, self.mj_model.nbody, self.action_size)
         data = self._data0.replace(qpos=qpos, qvel=jnp.zeros(self.mj_model.nv))
-        data = mjx.forward(self._model(rand), data)
+        data = self._place(self._model(rand), data)
         command, heading, standing = self._sample_command(k_cmd, cmd_range)
         info = LocoInfo(
             rng=rng, command=command, heading=heading, standing=standing,
@@ -467,6 +467,18 @@ class LocomotionEnv(Env):
         fields["dof_damping"] = m.dof_damping.at[vadr].multiply(rand.joint_damping_scale)
         fields["dof_armature"] = m.dof_armature.at[vadr].multiply(rand.armature_scale)
         return m.replace(**fields)
+
+    @staticmethod
+    def _place(model: mjx.Model, data: mjx.Data) -> mjx.Data:
+        """What a reset's observation reads of a new pose: body and site poses, the centre of
+        mass, body velocities and the contacts. Not the full ``mjx.forward``: the next
+        ``mjx.step`` recomputes everything from qpos and qvel, so the constraint solver and
+        the dynamics would only be compiled into every auto-reset for nothing (its copy of
+        the solver was about a third of the reset's compile time)."""
+        data = mjx.kinematics(model, data)
+        data = mjx.com_pos(model, data)
+        data = mjx.com_vel(model, data)
+        return mjx.collision(model, data)
 
     def _push_interval(self, rng: jax.Array) -> jax.Array:
         lo, hi = self.config.randomization.push_interval_s

@@ -21,3 +21,18 @@ def jit_env(flat_env):
     import jax
 
     return jax.jit(jax.vmap(flat_env.reset)), jax.jit(jax.vmap(flat_env.step))
+
+
+@pytest.fixture(scope="session", autouse=True)
+def compilation_cache(tmp_path_factory):
+    """A persistent XLA cache for this session only (empty at the start): a test that
+    compiles a program an earlier test already compiled (a resume, a rerun of the same tiny
+    config) loads it instead, as train.py does between runs."""
+    import os
+
+    from jaxloco import experiment
+
+    path = tmp_path_factory.mktemp("xla_cache")
+    os.environ["JAXLOCO_COMPILATION_CACHE"] = str(path)  # inherited by subprocess tests
+    experiment.enable_compilation_cache()
+    return path

@@ -42,6 +42,7 @@ def weights_diff(pa, pb):
 
 def main(out: Path):
     assert jax.device_count() == 4, jax.devices()
+    experiment.enable_compilation_cache()  # the test's own cache: "half" reuses d4's compile
     base = cfglib.override(experiment.default_config("h1_flat"), TINY)
     runs = {}
     for devices in (1, 4):
