@@ -311,9 +311,10 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
         mean = policy_apply(params, ts.policy_norm, mb.obs, cfg.normalize_observations)
         log_prob = nn.gaussian_log_prob(mean, params["log_std"], mb.action)
         value = value_fn(params, ts.critic_norm, mb.critic_obs)
-        return losses.ppo_loss(log_prob, mb.log_prob, adv, value, mb.value, ret,
-                               nn.gaussian_entropy(params["log_std"]), cfg.clip,
-                               cfg.value_coef, cfg.entropy_coef, cfg.clip_value_loss)
+        loss, stats = losses.ppo_loss(log_prob, mb.log_prob, adv, value, mb.value, ret,
+                                      nn.gaussian_entropy(params["log_std"]), cfg.clip,
+                                      cfg.value_coef, cfg.entropy_coef, cfg.clip_value_loss)
+        return loss, (stats, mean)
 
     def update(ts: TrainState, traj: Transition, rng: jax.Array):
         adv, ret = losses.gae(traj.reward, traj.value, traj.next_value, traj.termination,
@@ -330,13 +331,12 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
         def minibatch_step(carry, mb):
             params, opt_state, lr = carry
             tr, mb_adv, mb_ret = mb
-            # rsl_rl: the KL between the rollout policy and the current one sets the step size
-            # before this minibatch's step.
-            mean = policy_apply(params, ts.policy_norm, tr.obs, cfg.normalize_observations)
+            grads, (stats, mean) = grad_fn(params, ts, tr, mb_adv, mb_ret)
+            # rsl_rl: the KL between the rollout policy and the current one (from the loss's
+            # own forward pass, before this step) sets the size of this minibatch's step.
             kl = pmean(jnp.mean(nn.gaussian_kl(tr.mean, old_log_std, mean, params["log_std"])))
             if cfg.schedule == "adaptive":
                 lr = losses.adaptive_lr(lr, kl, cfg.desired_kl)
-            grads, stats = grad_fn(params, ts, tr, mb_adv, mb_ret)
             grads = pmean(grads)
             updates, opt_state = optimizer.update(grads, opt_state, params)
             params = jax.tree.map(lambda p, u: p - lr * u, params, updates)
