@@ -473,8 +473,8 @@ class LocomotionEnv(Env):
         """What a reset's observation reads of a new pose: body and site poses, the centre of
         mass, body velocities and the contacts. Not the full ``mjx.forward``: the next
         ``mjx.step`` recomputes everything from qpos and qvel, so the constraint solver and
-        the dynamics would only be compiled into every auto-reset for nothing (its copy of
-        the solver was about a third of the reset's compile time)."""
+        the dynamics would only be compiled into every auto-reset for nothing (on CPU they
+        were a third of the reset's compile time). The observation is bitwise the same."""
         data = mjx.kinematics(model, data)
         data = mjx.com_pos(model, data)
         data = mjx.com_vel(model, data)
