@@ -134,3 +134,26 @@ def test_non_finite_state_terminates_with_finite_outputs(jit_env):
     s = step(s, jnp.zeros((N, 19)))
     assert np.asarray(s.info["termination"])[2] == 1.0
     assert np.all(np.isfinite(s.obs["state"])) and np.all(np.isfinite(s.reward))
+
+
+def test_reset_placement_observes_like_a_full_forward(rollout, flat_env):
+    """Resets compute kinematics, com and contacts only (LocomotionEnv._place): whatever the
+    observation reads must equal what the full mjx.forward gives, here on stepped states
+    (feet on the ground, joints moving) so that contacts and body velocities matter."""
+    from mujoco import mjx
+
+    s = rollout[-1]
+    env = flat_env
+
+    def observe(place, qpos, qvel, info):
+        data = place(env.mjx_model, env._data0.replace(qpos=qpos, qvel=qvel))
+        return env._observe(data, env._quantities(data), info, noise_key=None)
+
+    info = jax.tree.map(lambda x: x[0], s.info["loco"])
+    qpos, qvel = s.pipeline_state.qpos[0], s.pipeline_state.qvel[0]
+    light = jax.jit(lambda q, v: observe(env._place, q, v, info))(qpos, qvel)
+    full = jax.jit(lambda q, v: observe(mjx.forward, q, v, info))(qpos, qvel)
+    start = env.observation_size["state"][0]  # the critic's extras: feet_contact first
+    assert np.any(np.asarray(full["privileged_state"])[start:start + 2] == 1.0)  # touching
+    for key in ("state", "privileged_state"):
+        np.testing.assert_array_equal(np.asarray(light[key]), np.asarray(full[key]))
