@@ -3,12 +3,14 @@
     python bench/throughput.py --env h1_flat --num-envs 4096 8192
     python bench/throughput.py --env h1_flat h1_rough --num-envs 8192   # rough / flat ratio
     python bench/throughput.py --env h1_rough --num-envs 8192 --devices 1 2 4 8 --no-raw
-    python bench/throughput.py --precision default highest   # TF32 vs full fp32 matmuls
+    python bench/throughput.py --precision default highest   # TF32 vs full fp32 learner
+    python bench/throughput.py --precision default -- env.physics.matmul_precision=default  # and physics
 
 raw: a jitted lax.scan of the vmapped env step with uniform random actions in [-1, 1]
 (no learning, no resets). train: the full PPO iteration (rollout with auto-reset, GAE,
 5 x 4 minibatch updates, normaliser). ratio = train / raw: what the learner costs on top of
-physics. compile_s: lowering + compiling the jitted training call. With several envs, each row
+physics. train_compile_s: tracing, lowering and compiling the jitted training call
+(train_lower_s of it before XLA starts). With several envs, each row
 also gets ``*_over_<first env>``: its raw and training rates divided by the first env's at the
 same batch size and precision, measured in the same process.
 
@@ -69,7 +71,9 @@ def train_rate(env, ppo_config, calls: int, devices: int | None = None) -> dict:
     trainer = make_train(ppo_config, env, data_mesh(devices) if devices else None)
     state = trainer.place(jax.jit(trainer.init)(jax.random.PRNGKey(0)))
     t0 = time.time()
-    compiled = trainer.train_step.lower(state).compile()
+    lowered = trainer.train_step.lower(state)
+    lower_s = time.time() - t0
+    compiled = lowered.compile()
     compile_s = time.time() - t0
     state, _ = compiled(state)  # warm-up call
     jax.block_until_ready(state)
@@ -82,6 +86,7 @@ def train_rate(env, ppo_config, calls: int, devices: int | None = None) -> dict:
     best = sorted(times)[len(times) // 2]
     steps = trainer.steps_per_iteration * ppo_config.iterations_per_call
     return {"train_env_steps_per_s": steps / best, "train_compile_s": compile_s,
+            "train_lower_s": lower_s,
             "iterations_per_call": ppo_config.iterations_per_call}
 
 
@@ -94,7 +99,9 @@ def main() -> int:
     parser.add_argument("--train-calls", type=int, default=2)
     parser.add_argument("--precision", nargs="+", default=["default"],
                         choices=["default", "high", "highest"],
-                        help="jax_default_matmul_precision values to compare")
+                        help="jax_default_matmul_precision values to compare (the global "
+                        "setting: it reaches the physics only where env.physics.matmul_precision "
+                        "is \"\", and the networks where ppo.matmul_precision is \"\")")
     parser.add_argument("--no-train", action="store_true", help="raw env rate only")
     parser.add_argument("--no-raw", action="store_true", help="training rate only")
     parser.add_argument("--devices", type=int, nargs="+", default=None,
@@ -123,6 +130,8 @@ def main() -> int:
         ppo = dataclasses.replace(config.ppo, num_envs=total)
         env = experiment.build_env(config)
         row = {"env": env_name, "num_envs": total, "precision": precision,
+               "physics_matmul_precision": config.env.physics.matmul_precision or precision,
+               "learner_matmul_precision": config.ppo.matmul_precision or precision,
                "device": device.device_kind, "platform": device.platform,
                "physics_iterations": config.env.physics.iterations,
                "physics_ls_iterations": config.env.physics.ls_iterations}

@@ -24,6 +24,7 @@ from mujoco import mjx
 
 from jaxloco import curriculum
 from jaxloco import math as jmath
+from jaxloco import precision
 from jaxloco import randomization as dr
 from jaxloco import rewards as R
 from jaxloco import terrain as T
@@ -245,6 +246,7 @@ class LocomotionEnv(Env):
 
     def __init__(self, config: EnvConfig = EnvConfig(), *, visual: bool = False):
         self.config = config
+        precision.check(config.physics.matmul_precision, "env.physics.matmul_precision")
         self.terrain = T.generate(config.terrain) if config.terrain_enabled else None
         hfield = self.terrain.mujoco_hfield() if self.terrain is not None else None
         spec = h1.build_spec(config.physics, visual=visual, hfield=hfield)
@@ -358,6 +360,11 @@ class LocomotionEnv(Env):
 
     def _reset(self, rng: jax.Array, level: jax.Array, kind: jax.Array,
                cmd_range: jax.Array) -> State:
+        with precision.scope(self.config.physics.matmul_precision):
+            return self._fresh(rng, level, kind, cmd_range)
+
+    def _fresh(self, rng: jax.Array, level: jax.Array, kind: jax.Array,
+               cmd_range: jax.Array) -> State:
         cfg = self.config
         rng, k_xy, k_yaw, k_q, k_cmd, k_rand, k_push = jax.random.split(rng, 7)
         xy = jax.random.uniform(k_xy, (2,), minval=-cfg.reset.pos_xy, maxval=cfg.reset.pos_xy)
@@ -397,6 +404,10 @@ class LocomotionEnv(Env):
 
     def step(self, state: State, action: jax.Array) -> State:
         """One policy step (``n_substeps`` physics steps). action: [A]."""
+        with precision.scope(self.config.physics.matmul_precision):
+            return self._step(state, action)
+
+    def _step(self, state: State, action: jax.Array) -> State:
         cfg = self.config
         info: LocoInfo = state.info["loco"]
         rng, k_noise, k_cmd, k_push, k_push_t = jax.random.split(info.rng, 5)

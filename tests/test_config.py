@@ -54,3 +54,38 @@ def test_evaluation_grid_follows_the_task_commands():
                                ang_vel_z=(-0.3, 1.0))
     assert grid_for(wide) == {"lin_vel_x": (-1.0, 0.0, 1.0, 2.0), "lin_vel_y": (-0.5, 0.0, 0.5),
                               "ang_vel_z": (-0.3, 0.0, 0.5)}
+
+
+def _dot_precisions(jaxpr) -> set[str]:
+    import re
+
+    return set(re.findall(r"precision=\(?(?:Precision\.)?(\w+)", str(jaxpr)))
+
+
+def test_matmul_precision_reaches_physics_and_learner_apart():
+    """env.physics.matmul_precision pins the env's matmuls, ppo.matmul_precision the
+    networks' (forward and backward); bad names are config errors that name the field."""
+    import dataclasses
+
+    import jax
+
+    from jaxloco.ppo import make_train
+
+    cfg = cfglib.override(experiment.default_config("h1_flat"),
+                          ["ppo.num_envs=2", "ppo.unroll_length=2", "ppo.num_minibatches=1",
+                           "ppo.num_epochs=1", "ppo.matmul_precision=tensorfloat32"])
+    env = experiment.build_env(cfg)
+    trainer = make_train(cfg.ppo, env)
+    state = jax.eval_shape(trainer.init, jax.random.PRNGKey(0))
+    action = jax.ShapeDtypeStruct((env.action_size,), "float32")
+    one = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype), state.env_state)
+    assert _dot_precisions(jax.make_jaxpr(env.step)(one, action)) == {"HIGHEST"}
+    traj = jax.eval_shape(trainer.rollout, state, jax.random.PRNGKey(1))[3]
+    learner = jax.make_jaxpr(trainer.update)(state, traj, jax.random.PRNGKey(2))
+    assert _dot_precisions(learner) == {"HIGH"}  # jax's name for tensorfloat32
+
+    with pytest.raises(cfglib.ConfigError, match="ppo.matmul_precision = 'tf32'"):
+        make_train(dataclasses.replace(cfg.ppo, matmul_precision="tf32"), env)
+    bad = cfglib.override(cfg, ["env.physics.matmul_precision=fp64"])
+    with pytest.raises(cfglib.ConfigError, match="env.physics.matmul_precision = 'fp64'"):
+        experiment.build_env(bad)

@@ -25,6 +25,7 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from jaxloco import networks as nn
+from jaxloco import precision
 from jaxloco.autoreset import autoreset
 from jaxloco.normalizer import Normalizer
 from jaxloco.ppo import losses
@@ -66,6 +67,10 @@ class PPOConfig:
     """The critic reads the privileged observation; otherwise the policy's."""
     reset_capacity: int = 0
     """Envs reset per auto-reset block; 0 means an eighth of the envs of a device."""
+    matmul_precision: str = ""
+    """Matmul precision of the actor and critic, in the rollout and the updates
+    (``jaxloco.precision``): "" follows the global JAX setting, "highest" is full float32,
+    "tensorfloat32" is TF32 on NVIDIA GPUs. The env's physics has its own setting."""
     desynchronize: bool = True
     """Start the envs at random points of their first episode (if the env can), so that
     they do not all time out in the same step (rsl_rl: init_at_random_ep_len)."""
@@ -204,6 +209,8 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
                          f"num_minibatches = {cfg.num_minibatches}")
     if cfg.schedule not in ("adaptive", "fixed"):
         raise ValueError(f"ppo.schedule must be 'adaptive' or 'fixed', not {cfg.schedule!r}")
+    precision.check(cfg.matmul_precision, "ppo.matmul_precision")
+    learner = lambda: precision.scope(cfg.matmul_precision)
     capacity = cfg.reset_capacity or max(1, n_envs // 8)
     obs_sizes = env.observation_size
     if isinstance(obs_sizes, dict):
@@ -233,9 +240,14 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
         """This device's rows of a global [num_envs, ...] array."""
         return jax.lax.dynamic_slice_in_dim(x, env_offset(), n_envs) if axis_name else x
 
+    def actor(params, norm, obs):
+        with learner():
+            return policy_apply(params, norm, obs, cfg.normalize_observations)
+
     def value_fn(params, norm, critic_obs):
-        x = norm.apply(critic_obs) if cfg.normalize_observations else critic_obs
-        return nn.mlp_apply(params["critic"], x)[..., 0]
+        with learner():
+            x = norm.apply(critic_obs) if cfg.normalize_observations else critic_obs
+            return nn.mlp_apply(params["critic"], x)[..., 0]
 
     def start_envs(env_state: State, phase_keys: jax.Array) -> tuple[State, EpisodeStats]:
         """Freshly reset envs, desynchronised (if the env can be), with empty episode sums.
@@ -270,7 +282,7 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
             env_state, episode, finished, rng = carry
             rng, k_act, k_reset = jax.random.split(rng, 3)
             obs, critic_obs = _split_obs(env_state.obs, cfg.asymmetric_critic)
-            mean = policy_apply(params, ts.policy_norm, obs, cfg.normalize_observations)
+            mean = actor(params, ts.policy_norm, obs)
             noise = local_slice(jax.random.normal(k_act, (cfg.num_envs, act_size)))
             action = mean + std * noise
             log_prob = nn.gaussian_log_prob(mean, params["log_std"], action)
@@ -308,7 +320,7 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
         return env_state, episode, finished, traj, step_metrics
 
     def loss_fn(params, ts: TrainState, mb: Transition, adv: jax.Array, ret: jax.Array):
-        mean = policy_apply(params, ts.policy_norm, mb.obs, cfg.normalize_observations)
+        mean = actor(params, ts.policy_norm, mb.obs)
         log_prob = nn.gaussian_log_prob(mean, params["log_std"], mb.action)
         value = value_fn(params, ts.critic_norm, mb.critic_obs)
         loss, stats = losses.ppo_loss(log_prob, mb.log_prob, adv, value, mb.value, ret,

@@ -97,6 +97,10 @@ class PhysicsConfig:
     iteration stays within 8.5e-3 rad (2: 2.7e-3) of a 4-iteration, 8-line-search solve."""
     ls_iterations: int = 4
     """Line-search iterations per solver iteration."""
+    matmul_precision: str = "highest"
+    """Matmul precision of the env's reset and step (``jaxloco.precision``): full float32
+    by default, so that GPU TF32 does not reach the contact solver; "" follows the global
+    JAX setting."""
     foot_friction: float = 1.0
     """Sliding friction of the foot capsules (a contact uses the max of the pair)."""
     ground_friction: float = 1.0
