@@ -44,6 +44,7 @@ def main() -> int:
     from jaxloco import config as cfglib
     from jaxloco import experiment
 
+    experiment.enable_compilation_cache()  # as train.py: reuses a bench's compile of the step
     root = args.run_root or Path(tempfile.mkdtemp(prefix="precision_"))
     device = jax.devices()[0]
     results = []

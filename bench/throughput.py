@@ -108,6 +108,9 @@ def main() -> int:
                         help="weak scaling over these device counts (num-envs per device)")
     parser.add_argument("--train-envs", type=int, nargs="*", default=None,
                         help="batch sizes that also get the training rate (default: all)")
+    parser.add_argument("--compilation-cache", type=Path, default=None,
+                        help="write the compiled programs to this persistent cache folder "
+                        "(compile times are cold only while it is empty); default: no cache")
     parser.add_argument("overrides", nargs="*", help="config overrides, as for train.py")
     parser.add_argument("--out", type=Path, help="also write the JSON here")
     args = parser.parse_args()
@@ -119,6 +122,9 @@ def main() -> int:
     from jaxloco import config as cfglib
     from jaxloco import experiment
 
+    if args.compilation_cache:
+        jax.config.update("jax_compilation_cache_dir", str(args.compilation_cache))
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
     device = jax.devices()[0]
     results = []
     counts = args.devices or [None]
