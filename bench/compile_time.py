@@ -123,7 +123,10 @@ def main() -> int:
         # The same block with the full mjx.forward that resets ran before (for comparison).
         from mujoco import mjx
 
-        place, type(env)._place = type(env)._place, staticmethod(mjx.forward)
+        import inspect
+
+        place = inspect.getattr_static(type(env), "_place")  # the staticmethod itself
+        type(env)._place = staticmethod(mjx.forward)
         try:
             compiled, row = _compile(jax.jit(jax.vmap(env.reset_from)), block, keys)
         finally:
