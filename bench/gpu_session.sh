@@ -13,7 +13,7 @@ set -u
 start=$(date +%s); budget=${BUDGET:-560}; task=${TASK:-h1_flat}
 left() { echo $(( start + budget - $(date +%s) )); }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > $OUT/gpu.txt
-export JAX_DEFAULT_MATMUL_PRECISION=${PRECISION:-highest}
+export JAX_DEFAULT_MATMUL_PRECISION=${PRECISION:-default}  # the networks only: physics is fp32
 if [ -n "${BENCH:-}" ]; then
   timeout ${BENCH_S:-300} python3 bench/throughput.py --env ${BENCH_ENVS:-$task} \
     --num-envs $BENCH --train-envs ${TRAIN_ENVS:-8192} --train-calls 2 \
