@@ -1,7 +1,7 @@
 """Matmul precision per part of the graph: physics and learner are set apart.
 
 On NVIDIA GPUs (Ampere and later) XLA runs float32 matmuls as TF32 unless told otherwise:
-about 8x the FP32 throughput, with a 10-bit mantissa. The MLPs of PPO tolerate that far
+several times the FP32 throughput, with a 10-bit mantissa. The MLPs of PPO tolerate that far
 better than a contact solver might, so the env's physics and the PPO networks each take
 their own setting (``env.physics.matmul_precision``, ``ppo.matmul_precision``), applied
 where their computation is traced. "" leaves the global setting (the
