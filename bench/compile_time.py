@@ -15,8 +15,10 @@ Each part is traced and lowered, then compiled by XLA, on its own (one device):
   also timed per call, so a compile-time saving is weighed against the run time it costs.
 
 rollout_s and update_s are the run times of one call of those parts; their sum against
-train_step's time per iteration shows what fusing them into one graph saves. Compilation
-caches are off, so every figure is a cold compile.
+train_step's time per iteration shows what fusing them into one graph saves. The persistent
+compilation cache is off, but within one process XLA reuses what it autotuned for the earlier
+parts, so train_step compiles faster here than in a fresh process (bench/throughput.py's
+train_compile_s is that cold figure).
 """
 
 from __future__ import annotations
