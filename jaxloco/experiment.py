@@ -58,15 +58,16 @@ CPU_PRESET = (
 )
 
 
-def enable_compilation_cache() -> str | None:
+def enable_compilation_cache(path: str | None = None) -> str | None:
     """Keep compiled XLA programs on disk so that a rerun, a resume or an eval of the same
-    config skips most of its compile. JAXLOCO_COMPILATION_CACHE sets the folder (default
-    ~/.cache/jaxloco/xla); an empty value or "off" leaves the cache off. The folder is
-    trusted code: keep it private."""
+    config skips most of its compile. The folder is ``path`` if given, else
+    JAXLOCO_COMPILATION_CACHE (default ~/.cache/jaxloco/xla); an empty value or "off" leaves
+    the cache off. The folder is trusted code: keep it private."""
     import os
 
-    path = os.environ.get("JAXLOCO_COMPILATION_CACHE",
-                          str(Path.home() / ".cache" / "jaxloco" / "xla"))
+    if path is None:
+        path = os.environ.get("JAXLOCO_COMPILATION_CACHE",
+                              str(Path.home() / ".cache" / "jaxloco" / "xla"))
     if not path or path.lower() == "off":
         return None
     jax.config.update("jax_compilation_cache_dir", path)

@@ -147,6 +147,8 @@ class Trainer:
     update: Callable[..., Any]
     """(state, trajectory, rng) -> (params, opt_state, lr, stats): GAE and the epochs x
     minibatches of PPO updates, un-jitted (one device)."""
+    reset_capacity: int = 1
+    """Envs per auto-reset block on each device (ppo.reset_capacity, or its default)."""
     mesh: Mesh | None = None
 
     def lean(self, state: TrainState) -> TrainState:
@@ -412,7 +414,8 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
     if mesh is None:
         return Trainer(config=cfg, env=env, init=init, iteration=iteration,
                        train_step=jax.jit(many, donate_argnums=0), train=train,
-                       rebuild=jax.jit(rebuild), rollout=rollout, update=update)
+                       rebuild=jax.jit(rebuild), rollout=rollout, update=update,
+                       reset_capacity=capacity)
     specs = state_specs(jax.eval_shape(init, jax.random.PRNGKey(0)))
     sharded = jax.shard_map(many, mesh=mesh, in_specs=(specs,), out_specs=(specs, P()),
                             check_vma=False)
@@ -423,7 +426,7 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
                    out_shardings=(shardings, NamedSharding(mesh, P())), donate_argnums=0)
     return Trainer(config=cfg, env=env, init=init, iteration=iteration, train_step=step,
                    train=train, rebuild=jax.jit(rebuild, out_shardings=shardings),
-                   rollout=rollout, update=update, mesh=mesh)
+                   rollout=rollout, update=update, reset_capacity=capacity, mesh=mesh)
 
 
 def state_specs(state: TrainState) -> TrainState:
