@@ -101,41 +101,32 @@ def main() -> int:
     key = jax.random.PRNGKey(1)
     n = args.num_envs
     if "env_step" in args.parts:
-        v_step = jax.vmap(env.step)
+        from throughput import random_steps  # bench/ is this script's import path
 
-        def scan_steps(s, rng):
-            def body(c, _):
-                s, k = c
-                k, k_a = jax.random.split(k)
-                a = jax.random.uniform(k_a, (n, env.action_size), minval=-1.0, maxval=1.0)
-                return (v_step(s, a), k), None
-            return jax.lax.scan(body, (s, rng), None, length=ppo.unroll_length)[0][0]
-
-        compiled, row = _compile(jax.jit(scan_steps), state.env_state, key)
+        steps = jax.jit(random_steps(env, n, ppo.unroll_length))
+        compiled, row = _compile(steps, state.env_state, key)
         row["run_s"] = _run_time(compiled, lambda: (state.env_state, key), args.calls)
         report("env_step", row)
     if "env_reset_block" in args.parts and hasattr(env, "reset_from"):
-        capacity = ppo.reset_capacity or max(1, n // 8)
-        block = jax.tree.map(lambda x: x[:capacity], state.env_state)
-        keys = jax.random.split(key, capacity)
-        compiled, row = _compile(jax.jit(jax.vmap(env.reset_from)), block, keys)
-        row.update(capacity=capacity,
-                   run_s=_run_time(compiled, lambda: (block, keys), args.calls))
-        report("env_reset_block", row)
-        # The same block with the full mjx.forward that resets ran before (for comparison).
-        from mujoco import mjx
-
         import inspect
 
+        from mujoco import mjx
+
+        capacity = trainer.reset_capacity
+        block = jax.tree.map(lambda x: x[:capacity], state.env_state)
+        keys = jax.random.split(key, capacity)
         place = inspect.getattr_static(type(env), "_place")  # the staticmethod itself
-        type(env)._place = staticmethod(mjx.forward)
-        try:
-            compiled, row = _compile(jax.jit(jax.vmap(env.reset_from)), block, keys)
-        finally:
-            type(env)._place = place
-        row.update(capacity=capacity,
-                   run_s=_run_time(compiled, lambda: (block, keys), args.calls))
-        report("env_reset_block_full_forward", row)
+        # The block as resets run it, then with the full mjx.forward they ran before.
+        for name, placement in (("env_reset_block", place),
+                                ("env_reset_block_full_forward", staticmethod(mjx.forward))):
+            type(env)._place = placement
+            try:
+                compiled, row = _compile(jax.jit(jax.vmap(env.reset_from)), block, keys)
+            finally:
+                type(env)._place = place
+            row.update(capacity=capacity,
+                       run_s=_run_time(compiled, lambda: (block, keys), args.calls))
+            report(name, row)
     traj = None
     if "rollout" in args.parts or "update" in args.parts:
         compiled, row = _compile(jax.jit(trainer.rollout), state, key)

@@ -31,12 +31,13 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
-def raw_rate(env, num_envs: int, steps: int, repeats: int) -> dict:
+def random_steps(env, num_envs: int, steps: int):
+    """(state, rng) -> state after ``steps`` vmapped env steps with uniform random actions in
+    [-1, 1] (no resets): the raw physics rate's program. Un-jitted."""
     import jax
 
     v_step = jax.vmap(env.step)
 
-    @jax.jit
     def roll(state, rng):
         def body(carry, _):
             s, k = carry
@@ -46,6 +47,13 @@ def raw_rate(env, num_envs: int, steps: int, repeats: int) -> dict:
         (state, _), _ = jax.lax.scan(body, (state, rng), None, length=steps)
         return state
 
+    return roll
+
+
+def raw_rate(env, num_envs: int, steps: int, repeats: int) -> dict:
+    import jax
+
+    roll = jax.jit(random_steps(env, num_envs, steps))
     state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), num_envs))
     t0 = time.time()
     compiled = roll.lower(state, jax.random.PRNGKey(1)).compile()
@@ -123,8 +131,7 @@ def main() -> int:
     from jaxloco import experiment
 
     if args.compilation_cache:
-        jax.config.update("jax_compilation_cache_dir", str(args.compilation_cache))
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+        experiment.enable_compilation_cache(str(args.compilation_cache))
     device = jax.devices()[0]
     results = []
     counts = args.devices or [None]
