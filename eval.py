@@ -52,9 +52,9 @@ def main(argv: list[str] | None = None) -> int:
     import jax
 
     import envs
-    from jaxloco import evaluate as ev
-    from jaxloco.experiment import enable_compilation_cache
-    from jaxloco.numpy_policy import NumpyPolicy, PolicyFileError
+    from jaxloco.evaluation import evaluate as ev
+    from jaxloco.running.experiment import enable_compilation_cache
+    from jaxloco.deployment.numpy_policy import NumpyPolicy, PolicyFileError
 
     enable_compilation_cache()
 
@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     if policy.meta["env"] != name:
         print(f"note: policy was trained on {policy.meta['env']}, evaluating on {name}")
     if args.backend == "mujoco":
-        from jaxloco.sim2sim import evaluate_native
+        from jaxloco.evaluation.sim2sim import evaluate_native
 
         per = args.episodes or 1
         commands = _commands(args, task)
@@ -102,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     scene = None
     if args.video and env.terrain is not None:
-        from jaxloco.video import terrain_scene
+        from jaxloco.evaluation.video import terrain_scene
 
         scene = terrain_scene(env)
     return _finish(report, commands, args, env.dt, path, name, "mjx",
@@ -114,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
 def _commands(args, task):
     import numpy as np
 
-    from jaxloco import evaluate as ev
+    from jaxloco.evaluation import evaluate as ev
 
     if args.command:
         return np.array(args.command, np.float32)
@@ -123,7 +123,7 @@ def _commands(args, task):
 
 def _finish(report, commands, args, ctrl_dt, path, name, backend, settings, scene=None) -> int:
     """Label the report, print the table, write the JSON and the video."""
-    from jaxloco import evaluate as ev
+    from jaxloco.evaluation import evaluate as ev
 
     qpos = report.pop("qpos", None)
     report["policy"], report["env"], report["backend"] = str(path), name, backend
@@ -133,7 +133,7 @@ def _finish(report, commands, args, ctrl_dt, path, name, backend, settings, scen
         args.json.write_text(json.dumps(report, indent=2))
         print(f"report: {args.json}")
     if args.video:
-        from jaxloco.video import render
+        from jaxloco.evaluation.video import render
 
         print(f"video: {render(qpos, commands[: len(qpos)], args.video, ctrl_dt, model=scene)}")
     return 0

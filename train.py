@@ -35,7 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     import jax
 
     if args.distributed:
-        from jaxloco.parallel import initialize_distributed
+        from jaxloco.learning.parallel import initialize_distributed
 
         initialize_distributed()
     if args.devices is not None:
@@ -43,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import envs
     from jaxloco import config as cfglib
-    from jaxloco import experiment
+    from jaxloco.running import experiment
 
     experiment.enable_compilation_cache()
 

@@ -77,8 +77,8 @@ def main() -> int:
     import jax.numpy as jnp
 
     from jaxloco import config as cfglib
-    from jaxloco import experiment
-    from jaxloco.ppo import make_train
+    from jaxloco.running import experiment
+    from jaxloco.learning.ppo import make_train
 
     jax.config.update("jax_default_matmul_precision", args.precision)
     jax.config.update("jax_enable_compilation_cache", False)

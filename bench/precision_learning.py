@@ -42,7 +42,7 @@ def main() -> int:
     import numpy as np
 
     from jaxloco import config as cfglib
-    from jaxloco import experiment
+    from jaxloco.running import experiment
 
     experiment.enable_compilation_cache()  # as train.py: reuses a bench's compile of the step
     root = args.run_root or Path(tempfile.mkdtemp(prefix="precision_"))

@@ -5,7 +5,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from jaxloco import terrain
+from jaxloco.sim import terrain
 
 
 def main() -> int:

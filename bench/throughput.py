@@ -73,8 +73,8 @@ def raw_rate(env, num_envs: int, steps: int, repeats: int) -> dict:
 def train_rate(env, ppo_config, calls: int, devices: int | None = None) -> dict:
     import jax
 
-    from jaxloco.parallel import data_mesh
-    from jaxloco.ppo import make_train
+    from jaxloco.learning.parallel import data_mesh
+    from jaxloco.learning.ppo import make_train
 
     trainer = make_train(ppo_config, env, data_mesh(devices) if devices else None)
     state = trainer.place(jax.jit(trainer.init)(jax.random.PRNGKey(0)))
@@ -128,7 +128,7 @@ def main() -> int:
     import jax
 
     from jaxloco import config as cfglib
-    from jaxloco import experiment
+    from jaxloco.running import experiment
 
     if args.compilation_cache:
         experiment.enable_compilation_cache(str(args.compilation_cache))

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from brax import envs as brax_envs
 
-from jaxloco.experiment import ExperimentConfig
+from jaxloco.running.experiment import ExperimentConfig
 from jaxloco.locomotion import EnvConfig, LocomotionEnv
-from jaxloco.ppo import PPOConfig
+from jaxloco.learning.ppo import PPOConfig
 
 NAME = "h1_flat"
 

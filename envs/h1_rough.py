@@ -12,9 +12,9 @@ import dataclasses
 
 from brax import envs as brax_envs
 
-from jaxloco.experiment import ExperimentConfig
+from jaxloco.running.experiment import ExperimentConfig
 from jaxloco.locomotion import EnvConfig, HeightScanConfig, LocomotionEnv
-from jaxloco.ppo import PPOConfig
+from jaxloco.learning.ppo import PPOConfig
 from jaxloco.robots import h1
 
 NAME = "h1_rough"

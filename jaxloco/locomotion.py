@@ -2,7 +2,7 @@
 
 ``LocomotionEnv`` holds what every velocity task shares: the PD actuation, commands,
 observations (policy and privileged critic), terminations and the reward terms of
-``jaxloco.rewards``. A task in ``envs/`` supplies an ``EnvConfig`` and the robot model.
+``jaxloco.tasks.rewards``. A task in ``envs/`` supplies an ``EnvConfig`` and the robot model.
 
 Actuation: target = q_default + action_scale * action; torque = clip(Kp (target - q) - Kd qd,
 +-effort limit), applied for ``ctrl_dt / physics.timestep`` physics steps per policy step.
@@ -22,12 +22,12 @@ from brax.envs.base import Env, State
 from flax import struct
 from mujoco import mjx
 
-from jaxloco import curriculum
+from jaxloco.tasks import curriculum
 from jaxloco import math as jmath
 from jaxloco import precision
-from jaxloco import randomization as dr
-from jaxloco import rewards as R
-from jaxloco import terrain as T
+from jaxloco.sim import randomization as dr
+from jaxloco.tasks import rewards as R
+from jaxloco.sim import terrain as T
 from jaxloco.robots import h1
 
 # --------------------------------------------------------------------------- config
@@ -67,7 +67,7 @@ class NoiseConfig:
 
 @dataclasses.dataclass(frozen=True)
 class RewardConfig:
-    """Weights of the reward terms of ``jaxloco.rewards`` (0 turns a term off)."""
+    """Weights of the reward terms of ``jaxloco.tasks.rewards`` (0 turns a term off)."""
 
     track_lin_vel_xy_exp: float = 1.0
     track_ang_vel_z_exp: float = 1.0

@@ -30,7 +30,7 @@ def compilation_cache(tmp_path_factory):
     config) loads it instead, as train.py does between runs."""
     import os
 
-    from jaxloco import experiment
+    from jaxloco.running import experiment
 
     path = tmp_path_factory.mktemp("xla_cache")
     os.environ["JAXLOCO_COMPILATION_CACHE"] = str(path)  # inherited by subprocess tests

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxloco.autoreset import autoreset
+from jaxloco.learning.autoreset import autoreset
 
 
 @pytest.fixture(scope="module")

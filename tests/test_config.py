@@ -3,7 +3,7 @@
 import pytest
 
 from jaxloco import config as cfglib
-from jaxloco import experiment
+from jaxloco.running import experiment
 
 
 def test_override_types():
@@ -46,7 +46,7 @@ def test_unknown_env():
 def test_evaluation_grid_follows_the_task_commands():
     import dataclasses
 
-    from jaxloco.evaluate import DEFAULT_GRID, grid_for
+    from jaxloco.evaluation.evaluate import DEFAULT_GRID, grid_for
     from jaxloco.locomotion import CommandConfig
 
     assert grid_for(CommandConfig()) == DEFAULT_GRID  # H1: forward 0..1, no lateral
@@ -69,7 +69,7 @@ def test_matmul_precision_reaches_physics_and_learner_apart():
 
     import jax
 
-    from jaxloco.ppo import make_train
+    from jaxloco.learning.ppo import make_train
 
     cfg = cfglib.override(experiment.default_config("h1_flat"),
                           ["ppo.num_envs=2", "ppo.unroll_length=2", "ppo.num_minibatches=1",

@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxloco import curriculum
+from jaxloco.tasks import curriculum
 
 
 def level(lv, dist, cmd, key=0, n=10):

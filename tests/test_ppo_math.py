@@ -3,9 +3,9 @@
 import jax.numpy as jnp
 import numpy as np
 
-from jaxloco import networks as nn
-from jaxloco.normalizer import Normalizer
-from jaxloco.ppo import losses
+from jaxloco.learning import networks as nn
+from jaxloco.learning.normalizer import Normalizer
+from jaxloco.learning import losses
 
 
 def test_gae_with_one_truncation_and_one_termination():

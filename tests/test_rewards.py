@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxloco import rewards as R
+from jaxloco.tasks import rewards as R
 
 
 def close(a, b, tol=1e-6):

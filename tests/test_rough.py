@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from envs import h1_rough
-from jaxloco import terrain as T
+from jaxloco.sim import terrain as T
 
 SMALL = T.TerrainConfig(num_levels=3, num_cols=7, proportions=(1,) * 7, border=2.0, seed=1)
 N = 4
@@ -141,11 +141,11 @@ def test_heavier_base_changes_the_dynamics(rough):
 
 
 def test_evaluation_covers_every_tile_and_reports_per_terrain(rough, tmp_path):
-    from jaxloco import evaluate as ev
-    from jaxloco import networks as nn
-    from jaxloco.export import export_policy
-    from jaxloco.normalizer import Normalizer
-    from jaxloco.numpy_policy import NumpyPolicy
+    from jaxloco.evaluation import evaluate as ev
+    from jaxloco.learning import networks as nn
+    from jaxloco.deployment.export import export_policy
+    from jaxloco.learning.normalizer import Normalizer
+    from jaxloco.deployment.numpy_policy import NumpyPolicy
 
     env = rough[0]
     params = {"actor": nn.mlp_init(jax.random.PRNGKey(0), (256, 8, 19), 0.01),
@@ -165,7 +165,7 @@ def test_evaluation_covers_every_tile_and_reports_per_terrain(rough, tmp_path):
 
 
 def test_tile_placement_over_chosen_levels():
-    from jaxloco.evaluate import tile_placement
+    from jaxloco.evaluation.evaluate import tile_placement
 
     levels, cols = tile_placement(10, 3, 7)  # all levels: levels vary fastest
     assert list(levels) == [0, 1, 2, 0, 1, 2, 0, 1, 2, 0] and list(cols) == [0, 0, 0, 1, 1, 1,
@@ -182,7 +182,7 @@ def test_tile_placement_over_chosen_levels():
 
 
 def test_terrain_columns_by_type():
-    from jaxloco.evaluate import terrain_columns
+    from jaxloco.evaluation.evaluate import terrain_columns
 
     terrain = T.generate(SMALL)  # one column per type, in TYPES order
     assert terrain_columns(terrain, None) is None

@@ -9,15 +9,15 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxloco.evaluate import command_grid
-from jaxloco.sim2sim import NativeH1, evaluate_native
+from jaxloco.evaluation.evaluate import command_grid
+from jaxloco.evaluation.sim2sim import NativeH1, evaluate_native
 
 
 @pytest.fixture(scope="module")
 def policy_file(tmp_path_factory, flat_env):
-    from jaxloco.export import export_policy
-    from jaxloco.normalizer import Normalizer
-    from jaxloco import networks as nn
+    from jaxloco.deployment.export import export_policy
+    from jaxloco.learning.normalizer import Normalizer
+    from jaxloco.learning import networks as nn
 
     params = {"actor": nn.mlp_init(jax.random.PRNGKey(0), (69, 16, 19), 0.5),
               "log_std": jnp.zeros(19)}
@@ -27,7 +27,7 @@ def policy_file(tmp_path_factory, flat_env):
 
 
 def test_native_observation_matches_mjx(flat_env, jit_env, policy_file):
-    from jaxloco.numpy_policy import NumpyPolicy
+    from jaxloco.deployment.numpy_policy import NumpyPolicy
 
     reset, step = jit_env
     s = reset(jax.random.split(jax.random.PRNGKey(4), 3))
@@ -53,11 +53,11 @@ def test_native_height_scan_matches_mjx_on_flat_ground(tmp_path):
 
     import mujoco
 
-    from jaxloco import networks as nn
-    from jaxloco.export import export_policy
+    from jaxloco.learning import networks as nn
+    from jaxloco.deployment.export import export_policy
     from jaxloco.locomotion import EnvConfig, HeightScanConfig, LocomotionEnv
-    from jaxloco.normalizer import Normalizer
-    from jaxloco.numpy_policy import NumpyPolicy
+    from jaxloco.learning.normalizer import Normalizer
+    from jaxloco.deployment.numpy_policy import NumpyPolicy
 
     env = LocomotionEnv(dataclasses.replace(EnvConfig(), height_scan=HeightScanConfig(True)))
     size = env.observation_size["state"][0]
@@ -78,7 +78,7 @@ def test_native_height_scan_matches_mjx_on_flat_ground(tmp_path):
 
 
 def test_policy_runs_in_the_stock_model(policy_file):
-    from jaxloco.numpy_policy import NumpyPolicy
+    from jaxloco.deployment.numpy_policy import NumpyPolicy
 
     report = evaluate_native(NumpyPolicy.load(policy_file), command_grid()[:2], 1, episode_s=0.5)
     assert report["overall"]["episodes"] == 2
@@ -88,7 +88,7 @@ def test_policy_runs_in_the_stock_model(policy_file):
 
 
 def test_sim2sim_loop_has_no_jax():
-    code = ("import sys, jaxloco.sim2sim; "
+    code = ("import sys, jaxloco.evaluation.sim2sim; "
             "assert 'jax' not in sys.modules, 'sim2sim imported jax'")
     subprocess.run([sys.executable, "-c", code], check=True)
 
@@ -101,10 +101,10 @@ def test_video_of_recorded_episodes(tmp_path, policy_file):
     out = tmp_path / "clip.gif"
     code = f"""
 import numpy as np
-from jaxloco.numpy_policy import NumpyPolicy
-from jaxloco.sim2sim import evaluate_native
-from jaxloco.video import render
-from jaxloco.evaluate import command_grid
+from jaxloco.deployment.numpy_policy import NumpyPolicy
+from jaxloco.evaluation.sim2sim import evaluate_native
+from jaxloco.evaluation.video import render
+from jaxloco.evaluation.evaluate import command_grid
 cmds = command_grid()[:2]
 rep = evaluate_native(NumpyPolicy.load({str(policy_file)!r}), cmds, 1, episode_s=0.3, record=2)
 assert len(rep['qpos']) == 2 and rep['qpos'][0].shape[1] == 26

@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from jaxloco import terrain as T
+from jaxloco.sim import terrain as T
 
 SMALL = T.TerrainConfig(num_levels=4, num_cols=7, proportions=(1, 1, 1, 1, 1, 1, 1),
                         border=2.0, seed=3)

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from jaxloco import config as cfglib
-from jaxloco import experiment
-from jaxloco.checkpoint import CheckpointError
-from jaxloco.numpy_policy import NumpyPolicy, PolicyFileError
-from jaxloco.ppo import policy_apply
+from jaxloco.running import experiment
+from jaxloco.running.checkpoint import CheckpointError
+from jaxloco.deployment.numpy_policy import NumpyPolicy, PolicyFileError
+from jaxloco.learning.ppo import policy_apply
 
 TINY = ("ppo.num_envs=8", "ppo.unroll_length=4", "ppo.num_iterations=4",
         "ppo.iterations_per_call=2", "ppo.num_minibatches=2", "ppo.num_epochs=2",
@@ -55,7 +55,7 @@ def test_run_writes_everything(straight_run):
 
 
 def test_episode_statistics_only_where_episodes_ended():
-    from jaxloco.experiment import _host_metrics
+    from jaxloco.running.experiment import _host_metrics
 
     rows = _host_metrics({"episode/count": np.array([0.0, 3.0]),
                           "episode/return": np.array([0.0, 5.0]),
@@ -95,8 +95,8 @@ def test_resume_rejects_a_mismatched_checkpoint(straight_run, tmp_path):
 def test_exported_policy_matches_jax(straight_run):
     run_dir, _ = straight_run
     import envs  # noqa: F401
-    from jaxloco.checkpoint import Checkpointer
-    from jaxloco.ppo import make_train
+    from jaxloco.running.checkpoint import Checkpointer
+    from jaxloco.learning.ppo import make_train
 
     config = tiny_config()
     env = experiment.build_env(config)
@@ -122,7 +122,7 @@ def test_numpy_runner_has_no_jax_dependency():
     import subprocess
     import sys
 
-    code = ("import sys, jaxloco.numpy_policy; "
+    code = ("import sys, jaxloco.deployment.numpy_policy; "
             "assert 'jax' not in sys.modules, 'numpy runner imported jax'")
     subprocess.run([sys.executable, "-c", code], check=True)
 
@@ -141,8 +141,8 @@ def _size(path):
 
 
 def test_lean_checkpoint_keeps_learner_and_curriculum(tmp_path, straight_run):
-    from jaxloco.checkpoint import Checkpointer
-    from jaxloco.ppo import make_train
+    from jaxloco.running.checkpoint import Checkpointer
+    from jaxloco.learning.ppo import make_train
 
     config = tiny_config("run.checkpoint_envs=false")
     trainer = make_train(config.ppo, experiment.build_env(config))

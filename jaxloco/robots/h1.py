@@ -116,7 +116,7 @@ def build_spec(physics: PhysicsConfig = PhysicsConfig(), *, visual: bool = False
     """Menagerie's H1 turned into a training model with a ground plane (or a height field).
 
     hfield: (normalised heights [rows, cols], size, geom pos), as from
-    ``jaxloco.terrain.Terrain.mujoco_hfield``; the ground geom is then that height field.
+    ``jaxloco.sim.terrain.Terrain.mujoco_hfield``; the ground geom is then that height field.
 
     - visual meshes and mesh assets dropped (unless ``visual``, kept for rendering);
     - only the six foot capsules collide, and only with the ground;

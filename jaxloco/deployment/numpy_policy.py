@@ -1,6 +1,6 @@
 """Numpy-only policy runner for the robot side: no JAX import, reads ``policy.npz``.
 
-    from jaxloco.numpy_policy import NumpyPolicy
+    from jaxloco.deployment.numpy_policy import NumpyPolicy
     policy = NumpyPolicy.load("policies/h1_flat.npz")
     action = policy.act(obs)                 # obs laid out as policy.obs_layout
     q_target = policy.joint_targets(action)  # default pose + action_scale * action

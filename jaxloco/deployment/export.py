@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from jaxloco.numpy_policy import FORMAT_VERSION
+from jaxloco.deployment.numpy_policy import FORMAT_VERSION
 
 
 def export_policy(path: str | Path, params: dict[str, Any], policy_norm: Any, env: Any,

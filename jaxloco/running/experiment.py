@@ -17,10 +17,10 @@ import jax
 import numpy as np
 
 from jaxloco import config as cfglib
-from jaxloco.checkpoint import Checkpointer
-from jaxloco.export import export_policy
+from jaxloco.running.checkpoint import Checkpointer
+from jaxloco.deployment.export import export_policy
 from jaxloco.locomotion import EnvConfig
-from jaxloco.ppo import PPOConfig, make_train
+from jaxloco.learning.ppo import PPOConfig, make_train
 
 
 @dataclasses.dataclass(frozen=True)
@@ -205,7 +205,7 @@ def run(config: ExperimentConfig, run_dir: Path, resume: bool = False, quiet: bo
     env = build_env(config)
     mesh = None
     if config.run.devices != 1:
-        from jaxloco.parallel import data_mesh
+        from jaxloco.learning.parallel import data_mesh
 
         mesh = data_mesh(config.run.devices or None)
     trainer = make_train(config.ppo, env, mesh)
@@ -292,7 +292,7 @@ def run(config: ExperimentConfig, run_dir: Path, resume: bool = False, quiet: bo
                "final": last_row}
     _write_json(run_dir / "summary.json", summary)
     try:
-        from jaxloco.plots import plot_run
+        from jaxloco.running.plots import plot_run
         plot_run(run_dir)
     except Exception as err:  # a plot must never lose a finished run
         print(f"warning: could not plot learning curves: {err}")

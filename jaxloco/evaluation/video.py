@@ -14,7 +14,7 @@ from typing import Sequence
 import mujoco
 import numpy as np
 
-from jaxloco.sim2sim import stock_scene
+from jaxloco.evaluation.sim2sim import stock_scene
 
 
 def render(qpos_episodes: Sequence[np.ndarray], commands: Sequence[np.ndarray], path: str | Path,

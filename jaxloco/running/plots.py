@@ -60,7 +60,7 @@ def plot_run(run_dir: str | Path, out: str | Path | None = None) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """python -m jaxloco.plots RUN_DIR [OUT.png]"""
+    """python -m jaxloco.running.plots RUN_DIR [OUT.png]"""
     import sys
 
     args = sys.argv[1:] if argv is None else argv

@@ -24,11 +24,11 @@ from flax import struct
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from jaxloco import networks as nn
+from jaxloco.learning import networks as nn
 from jaxloco import precision
-from jaxloco.autoreset import autoreset
-from jaxloco.normalizer import Normalizer
-from jaxloco.ppo import losses
+from jaxloco.learning.autoreset import autoreset
+from jaxloco.learning.normalizer import Normalizer
+from jaxloco.learning import losses
 
 
 @dataclasses.dataclass(frozen=True)
@@ -191,7 +191,7 @@ DATA_AXIS = "data"
 def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer:
     """Build the PPO trainer for ``env``.
 
-    mesh: a device mesh with one axis named "data" (``jaxloco.parallel.data_mesh``). The
+    mesh: a device mesh with one axis named "data" (``jaxloco.learning.parallel.data_mesh``). The
     envs and their rollouts are split across it, networks, optimiser and normalisers are
     replicated, and gradients, KL, advantage and observation statistics are averaged over it,
     so the learner sees the same global batch on any number of devices. Random draws are

@@ -3,7 +3,7 @@
 No JAX anywhere in the loop: the stock Menagerie scene (all collision shapes active, its own
 2 ms timestep, solver and actuator ranges), an observation built with numpy from ``MjData``
 in the policy file's layout, the numpy-only runner, and the PD law from the policy file at
-every physics step. The metrics match ``jaxloco.evaluate`` so the two can be compared.
+every physics step. The metrics match ``jaxloco.evaluation.evaluate`` so the two can be compared.
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from jaxloco.numpy_policy import NumpyPolicy
-from jaxloco.report import summarize
+from jaxloco.deployment.numpy_policy import NumpyPolicy
+from jaxloco.evaluation.report import summarize
 
 
 def stock_scene() -> Path:
@@ -95,7 +95,7 @@ def evaluate_native(policy: NumpyPolicy, commands: np.ndarray, episodes_per_comm
                     episode_s: float = 20.0, base_height: float = 0.983,
                     min_base_height: float = 0.55, max_tilt: float = 1.0,
                     seed: int = 0, record: int = 0) -> dict:
-    """Episodes of the command grid in native MuJoCo; same report layout as jaxloco.evaluate
+    """Episodes of the command grid in native MuJoCo; same report layout as jaxloco.evaluation.evaluate
     (record: keep the qpos of the first episode of the first ``record`` commands)."""
     sim = NativeH1(policy)
     rng = np.random.default_rng(seed)

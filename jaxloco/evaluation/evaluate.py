@@ -19,9 +19,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxloco.numpy_policy import NumpyPolicy
-from jaxloco.terrain import TYPES
-from jaxloco.report import format_table, summarize  # noqa: F401  (re-exported)
+from jaxloco.deployment.numpy_policy import NumpyPolicy
+from jaxloco.sim.terrain import TYPES
+from jaxloco.evaluation.report import format_table, summarize  # noqa: F401  (re-exported)
 
 DEFAULT_GRID = {
     "lin_vel_x": (0.0, 0.5, 1.0),
@@ -122,7 +122,7 @@ def evaluate(env: Any, policy: NumpyPolicy, commands: np.ndarray, episodes_per_c
     record: keep the qpos trajectory of the first episode of the first ``record`` commands
     (report["qpos"]: list of [T, nq] arrays, cut where the episode ended).
     levels, terrain_types: on a terrain, the difficulty levels and the sub-terrain types
-    (names of ``jaxloco.terrain.TYPES``) to place episodes on (default: all). A selection the
+    (names of ``jaxloco.sim.terrain.TYPES``) to place episodes on (default: all). A selection the
     env cannot honour raises TileSelectionError before anything is compiled.
     """
     act = jax_policy(policy)

@@ -12,7 +12,7 @@ import jax
 import numpy as np
 from jax.sharding import Mesh
 
-from jaxloco.ppo.train import DATA_AXIS
+from jaxloco.learning.ppo import DATA_AXIS
 
 
 def initialize_distributed(coordinator: str | None = None, num_processes: int | None = None,

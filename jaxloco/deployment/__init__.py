@@ -1,0 +1,1 @@
+"""Deployment: export to policy.npz and the numpy-only runner (importable without JAX)."""

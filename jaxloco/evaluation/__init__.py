@@ -1,0 +1,1 @@
+"""Evaluation: vmapped MJX evaluation, native MuJoCo sim-to-sim, reports and videos."""

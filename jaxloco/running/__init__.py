@@ -1,0 +1,1 @@
+"""Running: a training run (config, run directory, loop, checkpoints, logging, plots)."""

@@ -1,0 +1,1 @@
+"""Tasks: the registry, task envs (commands, observations, reward tables, terminations), reward terms, curricula."""
