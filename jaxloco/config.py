@@ -3,6 +3,11 @@
 ``override(cfg, ["ppo.num_envs=1024", "env.rewards.feet_slide=-0.1"])`` returns a new tree;
 values are parsed by the declared type of the field, so a typo or a wrong type is an error
 that names the field instead of a silent no-op.
+
+Besides dataclasses, a section may be a ``dict[str, X]`` with fixed keys (a task's reward
+table: one entry per term), entered by key like a field; a new key is refused. A dataclass
+that names a ``SHORTHAND`` field takes a bare value for it: ``env.rewards.feet_slide=-0.1``
+sets that term's ``weight``.
 """
 
 from __future__ import annotations
@@ -54,20 +59,37 @@ def _hints(cls: type) -> dict[str, Any]:
     return typing.get_type_hints(cls)
 
 
+def _set_value(cfg: Any, kind: Any, path: list[str], text: str, full: str) -> Any:
+    """``cfg`` (of declared type ``kind``) with ``path`` inside it set from ``text``."""
+    if path:
+        return _set(cfg, path, text, full)
+    if dataclasses.is_dataclass(cfg):
+        shorthand = getattr(cfg, "SHORTHAND", None)
+        if shorthand is None:
+            raise ConfigError(f"{full} is a section; set one of its fields")
+        return _set(cfg, [shorthand], text, full)
+    if isinstance(cfg, dict):
+        raise ConfigError(f"{full} is a section; set one of its entries")
+    return _parse(text, kind, full)
+
+
 def _set(cfg: Any, path: list[str], text: str, full: str) -> Any:
-    if not dataclasses.is_dataclass(cfg):
-        raise ConfigError(f"{full}: {path[0]!r} is not a config section")
-    fields = {f.name: f for f in dataclasses.fields(cfg)}
     head = path[0]
+    if isinstance(cfg, dict):
+        if head not in cfg:
+            known = ", ".join(sorted(cfg))
+            raise ConfigError(f"unknown config entry {full!r}: the table has {known}")
+        kind = type(cfg[head]) if not isinstance(cfg[head], bool) else bool
+        new = _set_value(cfg[head], kind, path[1:], text, full)
+        return {**cfg, head: new}
+    if not dataclasses.is_dataclass(cfg):
+        raise ConfigError(f"{full}: {head!r} is not a config section")
+    fields = {f.name: f for f in dataclasses.fields(cfg)}
     if head not in fields:
         known = ", ".join(sorted(fields))
         raise ConfigError(f"unknown config field {full!r}: {type(cfg).__name__} has {known}")
-    value = getattr(cfg, head)
-    if len(path) > 1:
-        return dataclasses.replace(cfg, **{head: _set(value, path[1:], text, full)})
-    if dataclasses.is_dataclass(value):
-        raise ConfigError(f"{full} is a section; set one of its fields")
-    return dataclasses.replace(cfg, **{head: _parse(text, _hints(type(cfg))[head], full)})
+    new = _set_value(getattr(cfg, head), _hints(type(cfg))[head], path[1:], text, full)
+    return dataclasses.replace(cfg, **{head: new})
 
 
 def override(cfg: Any, assignments: Iterable[str]) -> Any:
@@ -85,6 +107,19 @@ def to_dict(cfg: Any) -> dict[str, Any]:
     return dataclasses.asdict(cfg)
 
 
+def _from_value(kind: Any, value: Any) -> Any:
+    """A JSON value rebuilt as the declared type ``kind``."""
+    if dataclasses.is_dataclass(kind) and isinstance(value, dict):
+        return from_dict(kind, value)
+    origin = typing.get_origin(kind)
+    if origin is tuple and value is not None:
+        return tuple(value)
+    if origin is dict and value is not None:
+        item = typing.get_args(kind)[1]
+        return {k: _from_value(item, v) for k, v in value.items()}
+    return value
+
+
 def from_dict(cls: type, data: dict[str, Any]) -> Any:
     """Rebuild a config tree of type ``cls`` from ``to_dict`` output."""
     hints = _hints(cls)
@@ -92,12 +127,7 @@ def from_dict(cls: type, data: dict[str, Any]) -> Any:
     for f in dataclasses.fields(cls):
         if f.name not in data:
             continue
-        kind, value = hints[f.name], data[f.name]
-        if dataclasses.is_dataclass(kind):
-            value = from_dict(kind, value)
-        elif typing.get_origin(kind) is tuple and value is not None:
-            value = tuple(value)
-        kwargs[f.name] = value
+        kwargs[f.name] = _from_value(hints[f.name], data[f.name])
     unknown = set(data) - {f.name for f in dataclasses.fields(cls)}
     if unknown:
         raise ConfigError(f"{cls.__name__} has no fields {sorted(unknown)}")
