@@ -8,18 +8,67 @@ Besides dataclasses, a section may be a ``dict[str, X]`` with fixed keys (a task
 table: one entry per term), entered by key like a field; a new key is refused. A dataclass
 that names a ``SHORTHAND`` field takes a bare value for it: ``env.rewards.feet_slide=-0.1``
 sets that term's ``weight``.
+
+Every tree that ``override`` or ``from_dict`` returns has passed ``validate``: each float is
+finite and each section's own ``validate()`` (ranges, choices, divisibility) holds, so a bad
+value is one error naming its dotted field before anything runs or is written.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import typing
 from typing import Any, Iterable
 
 
 class ConfigError(ValueError):
     """A bad override or config file; the message names the field."""
+
+
+class FieldError(ConfigError):
+    """A field holding a value it may not. A section's ``validate()`` names its own fields by
+    their short names; ``validate`` puts the section's dotted path in front."""
+
+    def __init__(self, field: str, value: Any, allowed: str):
+        self.field, self.value, self.allowed = field, value, allowed
+        super().__init__(f"{field} = {value!r} is not allowed; it must be {allowed}")
+
+    def within(self, section: str) -> "FieldError":
+        return FieldError(f"{section}.{self.field}" if section else self.field, self.value,
+                          self.allowed)
+
+
+def _join(path: str, name: str) -> str:
+    return f"{path}.{name}" if path else name
+
+
+def validate(cfg: Any, path: str = "") -> Any:
+    """Check a config tree (``path``: its dotted name): every float finite, reward weights
+    and tuple entries included, and every dataclass section's own ``validate()`` method.
+    Returns ``cfg``; raises FieldError naming the dotted field and what it may hold."""
+    if dataclasses.is_dataclass(cfg):
+        for f in dataclasses.fields(cfg):
+            validate(getattr(cfg, f.name), _join(path, f.name))
+        check = getattr(cfg, "validate", None)
+        if callable(check):
+            try:
+                check()
+            except FieldError as err:
+                raise err.within(path) from None
+    elif isinstance(cfg, dict):
+        for key, value in cfg.items():
+            validate(value, _join(path, str(key)))
+    elif isinstance(cfg, (tuple, list)):
+        if any(isinstance(v, float) and not math.isfinite(v) for v in cfg):
+            raise FieldError(path, cfg, "finite numbers")
+        for value in cfg:
+            if not isinstance(value, float):
+                validate(value, path)
+    elif isinstance(cfg, float) and not math.isfinite(cfg):
+        raise FieldError(path, cfg, "a finite number")
+    return cfg
 
 
 def _parse(text: str, kind: Any, name: str) -> Any:
@@ -93,13 +142,15 @@ def _set(cfg: Any, path: list[str], text: str, full: str) -> Any:
 
 
 def override(cfg: Any, assignments: Iterable[str]) -> Any:
-    """Apply ``name.sub=value`` assignments to a frozen config tree."""
+    """Apply ``name.sub=value`` assignments to a frozen config tree, then ``validate`` the
+    result (so that values checked together, such as a batch and its minibatches, may be
+    set in any order)."""
     for item in assignments:
         if "=" not in item:
             raise ConfigError(f"override {item!r} is not of the form name=value")
         name, text = item.split("=", 1)
         cfg = _set(cfg, name.strip().split("."), text.strip(), name.strip())
-    return cfg
+    return validate(cfg)
 
 
 def to_dict(cfg: Any) -> dict[str, Any]:
@@ -110,7 +161,7 @@ def to_dict(cfg: Any) -> dict[str, Any]:
 def _from_value(kind: Any, value: Any) -> Any:
     """A JSON value rebuilt as the declared type ``kind``."""
     if dataclasses.is_dataclass(kind) and isinstance(value, dict):
-        return from_dict(kind, value)
+        return _build(kind, value)
     origin = typing.get_origin(kind)
     if origin is tuple and value is not None:
         return tuple(value)
@@ -120,8 +171,13 @@ def _from_value(kind: Any, value: Any) -> Any:
     return value
 
 
-def from_dict(cls: type, data: dict[str, Any]) -> Any:
-    """Rebuild a config tree of type ``cls`` from ``to_dict`` output."""
+def from_dict(cls: type, data: dict[str, Any], path: str = "") -> Any:
+    """Rebuild a config tree of type ``cls`` from ``to_dict`` output, validated (``path``:
+    the tree's dotted name in a larger one, for the errors)."""
+    return validate(_build(cls, data), path)
+
+
+def _build(cls: type, data: dict[str, Any]) -> Any:
     hints = _hints(cls)
     kwargs = {}
     for f in dataclasses.fields(cls):

@@ -1,0 +1,65 @@
+"""Milestones and summary.json, over every part of a run (a resumed run included)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any, Callable
+
+Row = dict[str, float]
+
+MILESTONES: dict[str, tuple[Callable[[Row], bool], bool]] = {
+    # name: (test of one iteration's metrics, whether it is an episode statistic)
+    "fall_rate<=0.02": (lambda r: r["episode/fall_rate"] <= 0.02, True),
+    "lin_vel_error<0.2": (lambda r: r.get("rollout/lin_vel_error", 1e9) < 0.2, False),
+}
+
+
+def min_episodes(num_envs: int) -> int:
+    """Episodes that must end in one iteration before its episode statistics can reach a
+    milestone: a fall rate of two time-outs says nothing about a policy."""
+    return max(10, math.ceil(0.01 * num_envs))
+
+
+class Milestones:
+    """The first training wall-clock (s), env step and iteration at which each milestone
+    holds, with the episodes that ended in that iteration."""
+
+    def __init__(self, num_envs: int, rows: list[Row] = ()):
+        self.min_episodes = min_episodes(num_envs)
+        self.reached: dict[str, float] = {}
+        for row in rows:  # the earlier part of a resumed run
+            self.update(row, row["wall_s"], row["env_steps"], row["iteration"])
+
+    def update(self, row: Row, wall: float, env_steps: int, iteration: int) -> None:
+        episodes = row.get("episode/count", 0)
+        for name, (test, episodic) in MILESTONES.items():
+            if name in self.reached or (episodic and episodes < self.min_episodes):
+                continue
+            if test(row):
+                self.reached.update({name: wall, f"{name}:env_steps": env_steps,
+                                     f"{name}:iteration": iteration,
+                                     f"{name}:episodes": episodes})
+
+
+def write_summary(run_dir: Path, data: dict[str, Any]) -> None:
+    path = run_dir / "summary.json"
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=True))
+    tmp.replace(path)
+
+
+def summarize(*, iterations: int, steps_per_iteration: int, wall_offset: float, train_s: float,
+              compile_s: float, sps: float, policy: Path, milestones: Milestones,
+              final: Row, resumes: list[dict[str, Any]]) -> dict[str, Any]:
+    """summary.json's content. train_s is the training wall-clock of every part (that of the
+    iterations a resume trained again counted once); the ``this_part`` entry is this
+    process's own."""
+    return {"iterations": iterations, "env_steps": iterations * steps_per_iteration,
+            "train_s": wall_offset + train_s, "compile_s": compile_s, "env_steps_per_s": sps,
+            "policy": str(policy), "milestones": milestones.reached,
+            "milestone_min_episodes": milestones.min_episodes,
+            "resumed_at": [r["iteration"] for r in resumes],
+            "this_part": {"train_s": train_s, "compile_s": compile_s},
+            "final": final}
