@@ -27,7 +27,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, help="write the report here")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--video", type=Path,
-                        help="render the first episodes with the H1 meshes (.gif, or .mp4 with "
+                        help="render the first episodes with the robot's meshes (.gif, or .mp4 with "
                         "imageio-ffmpeg); headless: MUJOCO_GL=egl or osmesa")
     parser.add_argument("--video-episodes", type=int, default=3)
     parser.add_argument("--levels", type=int, nargs="+", default=None,
@@ -40,7 +40,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="evaluate this command (m/s, m/s, rad/s) instead of the default "
                         "grid; repeat for several")
     parser.add_argument("--backend", choices=("mjx", "mujoco"), default="mjx",
-                        help="mujoco: sim-to-sim in native CPU MuJoCo with the stock H1 model "
+                        help="mujoco: sim-to-sim in native CPU MuJoCo with the robot's stock model "
                         "and the numpy runner (no JAX in the loop)")
     args = parser.parse_args(argv)
 
@@ -51,10 +51,11 @@ def main(argv: list[str] | None = None) -> int:
         os.environ.setdefault("MUJOCO_GL", "egl")
     import jax
 
-    import envs
+    import envs  # noqa: F401  (registers the task definitions)
+    from jaxloco.deployment.numpy_policy import NumpyPolicy, PolicyFileError
     from jaxloco.evaluation import evaluate as ev
     from jaxloco.running.experiment import enable_compilation_cache
-    from jaxloco.deployment.numpy_policy import NumpyPolicy, PolicyFileError
+    from jaxloco.tasks import get_task
 
     enable_compilation_cache()
 
@@ -62,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         policy = NumpyPolicy.load(path)
         name = args.env or policy.meta["env"]
-        task = envs.get_task(name)
+        task = get_task(name)
     except (PolicyFileError, KeyError) as err:
         print(f"error: {err.args[0] if isinstance(err, KeyError) else err}", file=sys.stderr)
         return 2
@@ -73,14 +74,15 @@ def main(argv: list[str] | None = None) -> int:
 
         per = args.episodes or 1
         commands = _commands(args, task)
-        seconds = args.seconds or task.default_config().episode_length_s
-        print(f"sim-to-sim: {path} in native MuJoCo (stock H1 scene), {len(commands)} commands "
-              f"x {per} episodes of {seconds:.0f} s")
+        seconds = args.seconds or task.config().episode_length_s
+        print(f"sim-to-sim: {path} in native MuJoCo (stock {policy.meta['robot']} scene), "
+              f"{len(commands)} commands x {per} episodes of {seconds:.0f} s")
         report = evaluate_native(policy, commands, per, episode_s=seconds, seed=args.seed,
                                  record=args.video_episodes if args.video else 0)
         return _finish(report, commands, args, policy.meta["ctrl_dt"], path, name, "mujoco",
-                       {"episode_s": seconds, "noise": False, "device": "cpu (native MuJoCo)"})
-    env_config = ev.eval_env_config(task.default_config(), noise=args.noise)
+                       {"episode_s": seconds, "noise": False, "device": "cpu (native MuJoCo)"},
+                       lambda: _stock(policy.meta["robot"]))
+    env_config = ev.eval_env_config(task.config(), noise=args.noise)
     if args.seconds:
         env_config = dataclasses.replace(env_config, episode_length_s=args.seconds)
     env = task.make(env_config)
@@ -100,15 +102,10 @@ def main(argv: list[str] | None = None) -> int:
     except ev.TileSelectionError as err:
         print(f"error: {err} ({name}: --levels / --terrain-types)", file=sys.stderr)
         return 2
-    scene = None
-    if args.video and env.terrain is not None:
-        from jaxloco.evaluation.video import terrain_scene
-
-        scene = terrain_scene(env)
     return _finish(report, commands, args, env.dt, path, name, "mjx",
                    {"episode_s": env_config.episode_length_s, "noise": args.noise,
                     "levels": args.levels, "terrain_types": args.terrain_types,
-                    "device": jax.devices()[0].device_kind}, scene)
+                    "device": jax.devices()[0].device_kind}, lambda: _scene(env))
 
 
 def _commands(args, task):
@@ -118,11 +115,25 @@ def _commands(args, task):
 
     if args.command:
         return np.array(args.command, np.float32)
-    return ev.command_grid(ev.grid_for(task.default_config().commands))
+    return ev.command_grid(ev.grid_for(task.config().commands))
 
 
-def _finish(report, commands, args, ctrl_dt, path, name, backend, settings, scene=None) -> int:
-    """Label the report, print the table, write the JSON and the video."""
+def _stock(robot):
+    from jaxloco.evaluation.video import stock_model
+
+    return stock_model(robot)
+
+
+def _scene(env):
+    """The env's ground (its height field, or a plane) with the robot's meshes."""
+    from jaxloco.evaluation.video import terrain_scene
+
+    return terrain_scene(env)
+
+
+def _finish(report, commands, args, ctrl_dt, path, name, backend, settings, scene) -> int:
+    """Label the report, print the table, write the JSON and the video (scene: a function
+    giving the model to draw it in)."""
     from jaxloco.evaluation import evaluate as ev
 
     qpos = report.pop("qpos", None)
@@ -135,7 +146,7 @@ def _finish(report, commands, args, ctrl_dt, path, name, backend, settings, scen
     if args.video:
         from jaxloco.evaluation.video import render
 
-        print(f"video: {render(qpos, commands[: len(qpos)], args.video, ctrl_dt, model=scene)}")
+        print(f"video: {render(qpos, commands[: len(qpos)], args.video, scene(), ctrl_dt)}")
     return 0
 
 

@@ -77,6 +77,7 @@ def main() -> int:
     import jax.numpy as jnp
 
     from jaxloco import config as cfglib
+    import envs  # noqa: F401  (registers the task definitions)
     from jaxloco.running import experiment
     from jaxloco.learning.ppo import make_train
 

@@ -42,6 +42,7 @@ def main() -> int:
     import numpy as np
 
     from jaxloco import config as cfglib
+    import envs  # noqa: F401  (registers the task definitions)
     from jaxloco.running import experiment
 
     experiment.enable_compilation_cache()  # as train.py: reuses a bench's compile of the step

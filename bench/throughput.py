@@ -128,6 +128,7 @@ def main() -> int:
     import jax
 
     from jaxloco import config as cfglib
+    import envs  # noqa: F401  (registers the task definitions)
     from jaxloco.running import experiment
 
     if args.compilation_cache:

@@ -1,12 +1,9 @@
-"""Task definitions. Importing this package registers every task with ``brax.envs``."""
+"""Task definitions, one file per task. Importing this package imports every file in it, and
+each file registers its task with ``jaxloco.tasks`` (and Brax)."""
 
-from envs import h1_flat, h1_rough  # noqa: F401  (registers the tasks)
+import importlib
+import pkgutil
+from pathlib import Path
 
-TASKS = {"h1_flat": h1_flat, "h1_rough": h1_rough}
-
-
-def get_task(name: str):
-    """Task module by name, with an error listing the known ones."""
-    if name not in TASKS:
-        raise KeyError(f"unknown env {name!r}; known envs: {', '.join(sorted(TASKS))}")
-    return TASKS[name]
+for _module in pkgutil.iter_modules([str(Path(__file__).parent)]):
+    importlib.import_module(f"envs.{_module.name}")

@@ -1,36 +1,24 @@
-"""h1_flat: Unitree H1 velocity tracking on flat ground, with Isaac Lab's H1 reward terms."""
+"""h1_flat: Unitree H1 velocity tracking on flat ground, Isaac Lab's H1FlatEnvCfg.
+
+REFERENCE.md section 1: the rough reward table with feet_air_time_positive_biped at weight
+1.0 and a 0.6 s clamp, on a plane, without height scan, terrain curriculum or randomisation.
+"""
 
 from __future__ import annotations
 
-from brax import envs as brax_envs
-
-from jaxloco.running.experiment import ExperimentConfig
-from jaxloco.locomotion import EnvConfig, LocomotionEnv
-from jaxloco.learning.ppo import PPOConfig
-
-NAME = "h1_flat"
+from jaxloco.tasks import TaskSpec, register
+from jaxloco.tasks.rewards import Term
+from jaxloco.tasks.velocity import VelocityConfig, VelocityTask, isaac_humanoid_rewards
 
 
-def default_config() -> EnvConfig:
-    """REFERENCE.md section 1 without the height scan (there is no terrain to scan)."""
-    return EnvConfig()
+def default_config() -> VelocityConfig:
+    rewards = isaac_humanoid_rewards()
+    rewards["feet_air_time_positive_biped"] = Term("feet_air_time_positive_biped", 1.0,
+                                                   {"threshold": 0.6})
+    return VelocityConfig(robot="h1", rewards=rewards)
 
 
-def experiment_config() -> ExperimentConfig:
-    """Full GPU settings: 8192 envs x 24 steps, rsl_rl PPO defaults."""
-    return ExperimentConfig(env_name=NAME, env=default_config(),
-                            ppo=PPOConfig(num_envs=8192, num_iterations=600))
-
-
-class H1Flat(LocomotionEnv):
-    """H1 on a ground plane."""
-
-    def __init__(self, config: EnvConfig | None = None, **kwargs):
-        super().__init__(config if config is not None else default_config(), **kwargs)
-
-
-def make(config: EnvConfig | None = None, **kwargs) -> H1Flat:
-    return H1Flat(config, **kwargs)
-
-
-brax_envs.register_environment(NAME, H1Flat)
+TASK = register(TaskSpec(
+    name="h1_flat", env_class=VelocityTask, config=default_config,
+    ppo={"num_envs": 8192, "num_iterations": 600},
+    description="Unitree H1 velocity tracking on a plane (Isaac Lab H1 flat rewards)"))

@@ -8,39 +8,19 @@ switch any entry off with env.randomization.<name>_enabled=false).
 
 from __future__ import annotations
 
-import dataclasses
-
-from brax import envs as brax_envs
-
-from jaxloco.running.experiment import ExperimentConfig
-from jaxloco.locomotion import EnvConfig, HeightScanConfig, LocomotionEnv
-from jaxloco.learning.ppo import PPOConfig
-from jaxloco.robots import h1
-
-NAME = "h1_rough"
+from jaxloco.sim.robot import PhysicsConfig
+from jaxloco.tasks import TaskSpec, register
+from jaxloco.tasks.velocity import HeightScanConfig, VelocityConfig, VelocityTask
 
 
-def default_config() -> EnvConfig:
-    physics = dataclasses.replace(h1.PhysicsConfig(), ground_friction=0.5,
-                                  joint_frictionloss=0.1)
-    return EnvConfig(physics=physics, terrain_enabled=True,
-                     height_scan=HeightScanConfig(enabled=True), randomization_enabled=True)
+def default_config() -> VelocityConfig:
+    return VelocityConfig(
+        robot="h1", physics=PhysicsConfig(ground_friction=0.5, joint_frictionloss=0.1),
+        terrain_enabled=True, height_scan=HeightScanConfig(enabled=True),
+        randomization_enabled=True)
 
 
-def experiment_config() -> ExperimentConfig:
-    return ExperimentConfig(env_name=NAME, env=default_config(),
-                            ppo=PPOConfig(num_envs=8192, num_iterations=3000))
-
-
-class H1Rough(LocomotionEnv):
-    """H1 on the generated height field."""
-
-    def __init__(self, config: EnvConfig | None = None, **kwargs):
-        super().__init__(config if config is not None else default_config(), **kwargs)
-
-
-def make(config: EnvConfig | None = None, **kwargs) -> H1Rough:
-    return H1Rough(config, **kwargs)
-
-
-brax_envs.register_environment(NAME, H1Rough)
+TASK = register(TaskSpec(
+    name="h1_rough", env_class=VelocityTask, config=default_config,
+    ppo={"num_envs": 8192, "num_iterations": 3000},
+    description="Unitree H1 on the terrain grid: curricula, randomisation, height scan"))

@@ -7,6 +7,8 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import envs  # noqa: E402,F401  (registers every task definition)
+
 
 @pytest.fixture(scope="session")
 def flat_env():

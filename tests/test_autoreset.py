@@ -23,7 +23,7 @@ def setup(flat_env, jit_env):
 def test_only_finished_envs_are_reset(setup):
     state, done, run = setup
     out = run(state, jax.random.PRNGKey(5), 4)
-    steps = np.asarray(out.info["loco"].step)
+    steps = np.asarray(out.info["sim"].step)
     np.testing.assert_array_equal(steps, np.where(np.asarray(done) > 0, 0, 1))
     keep = np.asarray(done) == 0
     np.testing.assert_array_equal(np.asarray(out.pipeline_state.qpos)[keep],
@@ -35,7 +35,7 @@ def test_every_reset_is_fresh(setup):
     out = run(state, jax.random.PRNGKey(5), 4)
     idx = np.flatnonzero(np.asarray(done))
     qpos = np.asarray(out.pipeline_state.qpos)[idx]
-    cmds = np.asarray(out.info["loco"].command)[idx]
+    cmds = np.asarray(out.info["task"].command)[idx]
     # distinct initial states and commands for each reset env (not a cached first state)
     assert len({tuple(np.round(q[:2], 6)) for q in qpos}) == len(idx)
     assert len({tuple(np.round(c, 6)) for c in cmds}) == len(idx)

@@ -1,6 +1,11 @@
 """Golden regression: reset + a fixed action sequence on h1_flat, every reward term compared
 with stored numbers.
 
+The rollout is long enough for every term of the table to be non-zero somewhere: env 0's
+ankles are driven past their soft limits (dof_pos_limits), and env 1 starts pitching
+backwards at 8 rad/s, tips past the 1 rad limit and terminates (termination_penalty); the
+test checks that every term is non-zero somewhere.
+
 A change that moves these numbers on purpose regenerates them with
 
     JAXLOCO_REGEN_GOLDEN=1 .venv/bin/python -m pytest tests/test_golden.py
@@ -18,22 +23,26 @@ import jax.numpy as jnp
 import numpy as np
 
 GOLDEN = Path(__file__).parent / "golden" / "h1_flat.json"
-STEPS = 8
+STEPS = 24
 RTOL, ATOL = 2e-3, 2e-6
 
 
-def _actions():
-    # A smooth, fixed, non-trivial action pattern: every joint moves, legs more than arms.
+def _actions(env):
+    # A smooth, fixed, non-trivial action pattern: every joint moves; the ankles four times
+    # as far, which takes them past their soft limits.
     t = np.arange(STEPS)[:, None]
-    j = np.arange(19)[None, :]
-    return (0.4 * np.sin(0.7 * t + 0.5 * j)).astype(np.float32)
+    j = np.arange(env.action_size)[None, :]
+    scale = 1.0 + 3.0 * env.robot.group_mask("ankles")
+    return (0.4 * scale * np.sin(0.7 * t + 0.5 * j)).astype(np.float32)
 
 
 def _run(flat_env, jit_env):
     reset, step = jit_env
     state = reset(jax.random.split(jax.random.PRNGKey(42), 2))
+    qvel = state.pipeline_state.qvel.at[1, 4].set(-8.0)  # env 1 pitches backwards
+    state = state.replace(pipeline_state=state.pipeline_state.replace(qvel=qvel))
     rows = []
-    for a in _actions():
+    for a in _actions(flat_env):
         state = step(state, jnp.asarray(np.stack([a, -a])))
         row = {k: np.asarray(v).tolist() for k, v in state.metrics.items() if k.startswith("reward/")}
         row["total"] = np.asarray(state.reward).tolist()
@@ -53,6 +62,9 @@ def test_golden_reward_terms(flat_env, jit_env):
         for key in want:
             np.testing.assert_allclose(got[key], want[key], rtol=RTOL, atol=ATOL,
                                        err_msg=f"step {t}, {key}")
+    # every term of the table is exercised somewhere in the rollout
+    for key in expected[0]:
+        assert any(np.any(np.asarray(row[key]) != 0.0) for row in expected), key
     # the sum of the weighted terms is the total reward
     for row in rows:
         parts = np.sum([row[k] for k in row if k != "total"], axis=0)

@@ -109,19 +109,47 @@ def test_termination_penalty():
 
 
 def test_aggregate_applies_weights_and_dt_once():
-    terms = {"a": jnp.array(2.0), "b": jnp.array(0.5), "off": jnp.array(100.0)}
-    total, weighted = R.aggregate(terms, {"a": 1.0, "b": -200.0, "off": 0.0}, dt=0.02)
+    table = {"a": R.Term("ang_vel_xy_l2", 1.0), "b": R.Term("termination_penalty", -200.0),
+             "off": R.Term("feet_slide", 0.0)}
+    values = {"a": jnp.array(2.0), "b": jnp.array(0.5)}
+    total, weighted = R.aggregate(table, values, dt=0.02)
     # a: 2 * 1 * 0.02 = 0.04; b: 0.5 * -200 * 0.02 = -2; off is dropped
     close(weighted["a"], 0.04)
     close(weighted["b"], -2.0)
     assert "off" not in weighted
     close(total, -1.96)
     # the termination penalty costs -200 * 0.02 = -4 per event (Isaac Lab's convention)
-    total, _ = R.aggregate({"termination_penalty": jnp.array(1.0)},
-                           {"termination_penalty": -200.0}, 0.02)
+    total, _ = R.aggregate({"t": R.Term("termination_penalty", -200.0)},
+                           {"t": jnp.array(1.0)}, 0.02)
     close(total, -4.0)
 
 
-def test_aggregate_rejects_unknown_weight():
-    with pytest.raises(KeyError, match="nope"):
-        R.aggregate({"a": jnp.array(1.0)}, {"nope": 1.0}, 0.02)
+def test_table_reads_quantities_by_name_with_params_and_renames():
+    table = {
+        # exp(-|(1, 0) - (0.6, 0.3)|^2 / 0.5^2) = exp(-0.25 / 0.25) = e^-1
+        "track": R.Term("track_lin_vel_xy_exp", 1.0, {"std": 0.5}),
+        # |q - q0| over the masked joints: |0.3 - 0.1| = 0.2 (joint 1 is masked out)
+        "arms": R.Term("joint_deviation_l1", -0.2, inputs={"mask": "mask/arms"}),
+        "off": R.Term("feet_slide", 0.0),  # weight 0: never evaluated (its inputs are absent)
+    }
+    quantities = {"command_xy": jnp.array([1.0, 0.0]), "lin_vel_xy": jnp.array([0.6, 0.3]),
+                  "joint_pos": jnp.array([0.3, 5.0]), "default_pos": jnp.array([0.1, 0.0]),
+                  "mask/arms": jnp.array([1.0, 0.0])}
+    values = R.evaluate(table, quantities)
+    assert set(values) == {"track", "arms"}
+    close(values["track"], math.exp(-1))
+    close(values["arms"], 0.2)
+    total, _ = R.aggregate(table, values, 0.02)
+    close(total, 0.02 * (math.exp(-1) - 0.2 * 0.2))
+
+
+def test_check_table_names_what_is_wrong():
+    R.check_table({"a": R.Term("feet_slide", -0.25)}, {"foot_vel_xy", "in_contact"})
+    with pytest.raises(ValueError, match="env.rewards.a.fn: 'aggregate' is not a reward"):
+        R.check_table({"a": R.Term("aggregate", 1.0)})
+    with pytest.raises(ValueError, match="env.rewards.a: feet_slide has no argument 'std'"):
+        R.check_table({"a": R.Term("feet_slide", 1.0, {"std": 1.0})})
+    with pytest.raises(ValueError, match="reads \\['in_contact'\\]"):
+        R.check_table({"a": R.Term("feet_slide", -0.25)}, {"foot_vel_xy"})
+    with pytest.raises(ValueError, match="env.rewards.a.weight = inf"):
+        R.check_table({"a": R.Term("feet_slide", float("inf"))})

@@ -20,7 +20,7 @@ def rough():
     cfg = dataclasses.replace(h1_rough.default_config(), terrain=SMALL)
     cfg = dataclasses.replace(cfg, curriculum=dataclasses.replace(cfg.curriculum,
                                                                   max_init_level=2))
-    env = h1_rough.make(cfg)
+    env = h1_rough.TASK.make(cfg)
     return env, jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step)), jax.jit(
         jax.vmap(env.reset_from))
 
@@ -57,7 +57,7 @@ def test_height_scan_is_base_height_above_the_terrain(rough, stepped):
 
 
 def test_robots_stand_on_their_tiles(rough, stepped):
-    info = stepped.info["loco"]
+    info = stepped.info["sim"]
     # spawned at their tile's origin and standing on the height field, not through it
     np.testing.assert_allclose(stepped.pipeline_state.qpos[:, :2], info.origin[:, :2], atol=0.8)
     assert np.all(np.asarray(stepped.metrics["base_height"]) > 0.7)
@@ -67,43 +67,45 @@ def test_robots_stand_on_their_tiles(rough, stepped):
 
 def test_curriculum_moves_levels_at_reset(rough, stepped):
     env, _, _, reset_from = rough
-    info = stepped.info["loco"]
+    sim, task = stepped.info["sim"], stepped.info["task"]
     # Pretend env 0 walked 5 m (up) and env 1 stayed put under a 1 m/s command (down).
     qpos = stepped.pipeline_state.qpos
-    qpos = qpos.at[0, 0].set(info.origin[0, 0] + 5.0).at[1, :2].set(info.origin[1, :2])
-    cmd = info.command.at[1].set(jnp.array([1.0, 0.0, 0.0]))
-    lv = info.terrain_level.at[0].set(1).at[1].set(1)
+    qpos = qpos.at[0, 0].set(sim.origin[0, 0] + 5.0).at[1, :2].set(sim.origin[1, :2])
+    cmd = task.command.at[1].set(jnp.array([1.0, 0.0, 0.0]))
+    lv = sim.terrain_level.at[0].set(1).at[1].set(1)
     s = stepped.replace(pipeline_state=stepped.pipeline_state.replace(qpos=qpos),
-                        info={**stepped.info, "loco": info.replace(command=cmd, terrain_level=lv)})
-    new = reset_from(s, jax.random.split(jax.random.PRNGKey(3), N))
-    levels = np.asarray(new.info["loco"].terrain_level)
+                        info={**stepped.info, "sim": sim.replace(terrain_level=lv),
+                              "task": task.replace(command=cmd)})
+    new = reset_from(s, jax.random.split(jax.random.PRNGKey(3), N)).info["sim"]
+    levels = np.asarray(new.terrain_level)
     assert levels[0] == 2 and levels[1] == 0
-    np.testing.assert_array_equal(new.info["loco"].terrain_type, info.terrain_type)
-    np.testing.assert_allclose(new.info["loco"].origin[0], env.terrain.origins[2, int(
-        info.terrain_type[0])], atol=1e-6)
+    np.testing.assert_array_equal(new.terrain_type, sim.terrain_type)
+    np.testing.assert_allclose(new.origin[0], env.terrain.origins[2, int(sim.terrain_type[0])],
+                               atol=1e-6)
 
 
 def test_curriculum_judges_a_shortened_first_episode_by_its_length(rough, stepped):
     _, _, _, reset_from = rough
-    info = stepped.info["loco"]
+    sim, task = stepped.info["sim"], stepped.info["task"]
     # Both envs stood still under 1 m/s. Env 0 had the full 20 s (down a level); env 1 was
     # desynchronised to start 1 s before the limit and had 1 s, too short to judge it slow.
-    qpos = stepped.pipeline_state.qpos.at[:2, :2].set(info.origin[:2, :2] + 0.4)
-    cmd = info.command.at[:2].set(jnp.array([1.0, 0.0, 0.0]))
-    lv = info.terrain_level.at[:2].set(1)
-    first = info.first_step.at[1].set(950)
-    loco = info.replace(command=cmd, terrain_level=lv, first_step=first, step=first + 50)
+    qpos = stepped.pipeline_state.qpos.at[:2, :2].set(sim.origin[:2, :2] + 0.4)
+    cmd = task.command.at[:2].set(jnp.array([1.0, 0.0, 0.0]))
+    lv = sim.terrain_level.at[:2].set(1)
+    first = sim.first_step.at[1].set(950)
     s = stepped.replace(pipeline_state=stepped.pipeline_state.replace(qpos=qpos),
-                        info={**stepped.info, "loco": loco})
+                        info={**stepped.info, "task": task.replace(command=cmd),
+                              "sim": sim.replace(terrain_level=lv, first_step=first,
+                                                 step=first + 50)})
     levels = np.asarray(reset_from(s, jax.random.split(jax.random.PRNGKey(3), N))
-                        .info["loco"].terrain_level)
+                        .info["sim"].terrain_level)
     assert levels[0] == 0 and levels[1] == 1
 
 
 def test_randomisation_redrawn_at_every_reset(rough, stepped):
     _, _, _, reset_from = rough
-    a = stepped.info["loco"].rand
-    b = reset_from(stepped, jax.random.split(jax.random.PRNGKey(9), N)).info["loco"].rand
+    a = stepped.info["sim"].rand
+    b = reset_from(stepped, jax.random.split(jax.random.PRNGKey(9), N)).info["sim"].rand
     for name in ("friction", "added_base_mass", "kp_scale", "joint_offset", "link_mass_scale"):
         va, vb = np.asarray(getattr(a, name)), np.asarray(getattr(b, name))
         assert not np.allclose(va, vb), name
@@ -115,9 +117,9 @@ def test_randomisation_redrawn_at_every_reset(rough, stepped):
 def test_randomisation_off_means_neutral(rough):
     env = rough[0]
     cfg = dataclasses.replace(env.config, randomization_enabled=False)
-    off = h1_rough.make(cfg)
+    off = h1_rough.TASK.make(cfg)
     s = jax.jit(jax.vmap(off.reset))(jax.random.split(jax.random.PRNGKey(0), N))
-    r = s.info["loco"].rand
+    r = s.info["sim"].rand
     np.testing.assert_array_equal(r.added_base_mass, 0.0)
     np.testing.assert_array_equal(r.kp_scale, 1.0)
     np.testing.assert_array_equal(r.link_mass_scale, 1.0)
@@ -128,10 +130,10 @@ def test_randomisation_off_means_neutral(rough):
 def test_heavier_base_changes_the_dynamics(rough):
     env, reset, step, _ = rough
     s = reset(jnp.stack([jax.random.PRNGKey(5)] * N))  # N identical envs
-    rand = s.info["loco"].rand
+    rand = s.info["sim"].rand
     rand = rand.replace(added_base_mass=jnp.array([-5.0, 5.0, 0.0, 0.0]),
                         kp_scale=rand.kp_scale.at[3].set(0.9))
-    s = s.replace(info={**s.info, "loco": s.info["loco"].replace(rand=rand)})
+    s = s.replace(info={**s.info, "sim": s.info["sim"].replace(rand=rand)})
     for _ in range(15):
         s = step(s, jnp.zeros((N, 19)))
     z = np.asarray(s.pipeline_state.qpos[:, 2])

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from jaxloco.evaluation.evaluate import command_grid
-from jaxloco.evaluation.sim2sim import NativeH1, evaluate_native
+from jaxloco.evaluation.sim2sim import NativeRobot, evaluate_native
 
 
 @pytest.fixture(scope="module")
@@ -33,12 +33,12 @@ def test_native_observation_matches_mjx(flat_env, jit_env, policy_file):
     s = reset(jax.random.split(jax.random.PRNGKey(4), 3))
     for t in range(5):
         s = step(s, 0.3 * jnp.cos(jnp.arange(19) + t)[None].repeat(3, 0))
-    sim = NativeH1(NumpyPolicy.load(policy_file), model=flat_env.mj_model)
-    info = s.info["loco"]
+    sim = NativeRobot(NumpyPolicy.load(policy_file), model=flat_env.mj_model)
+    info = s.info["task"]
     for i in range(3):
         sim.data.qpos[:] = np.asarray(s.pipeline_state.qpos[i])
         sim.data.qvel[:] = np.asarray(s.pipeline_state.qvel[i])
-        sim.last_action[:] = np.asarray(info.last_action[i])
+        sim.last_action[:] = np.asarray(s.info["sim"].last_action[i])
         import mujoco
 
         mujoco.mj_forward(sim.model, sim.data)
@@ -55,24 +55,24 @@ def test_native_height_scan_matches_mjx_on_flat_ground(tmp_path):
 
     from jaxloco.learning import networks as nn
     from jaxloco.deployment.export import export_policy
-    from jaxloco.locomotion import EnvConfig, HeightScanConfig, LocomotionEnv
+    from jaxloco.tasks.velocity import HeightScanConfig, VelocityConfig, VelocityTask
     from jaxloco.learning.normalizer import Normalizer
     from jaxloco.deployment.numpy_policy import NumpyPolicy
 
-    env = LocomotionEnv(dataclasses.replace(EnvConfig(), height_scan=HeightScanConfig(True)))
+    env = VelocityTask(dataclasses.replace(VelocityConfig(), height_scan=HeightScanConfig(True)))
     size = env.observation_size["state"][0]
     s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(1), 2))
     s = jax.jit(jax.vmap(env.step))(s, jnp.full((2, 19), 0.2))
     params = {"actor": nn.mlp_init(jax.random.PRNGKey(0), (size, 8, 19)), "log_std": jnp.zeros(19)}
     policy = NumpyPolicy.load(export_policy(tmp_path / "p.npz", params, Normalizer.create(size),
                                             env, "h1_scan"))
-    sim = NativeH1(policy, model=env.mj_model)
+    sim = NativeRobot(policy, model=env.mj_model)
     for i in range(2):
         sim.data.qpos[:] = np.asarray(s.pipeline_state.qpos[i])
         sim.data.qvel[:] = np.asarray(s.pipeline_state.qvel[i])
-        sim.last_action[:] = np.asarray(s.info["loco"].last_action[i])
+        sim.last_action[:] = np.asarray(s.info["sim"].last_action[i])
         mujoco.mj_forward(sim.model, sim.data)
-        native = sim.observation(np.asarray(s.info["loco"].command[i]))
+        native = sim.observation(np.asarray(s.info["task"].command[i]))
         np.testing.assert_allclose(native, np.asarray(s.obs["privileged_state"][i, :size]),
                                    atol=2e-5)
 
@@ -103,12 +103,12 @@ def test_video_of_recorded_episodes(tmp_path, policy_file):
 import numpy as np
 from jaxloco.deployment.numpy_policy import NumpyPolicy
 from jaxloco.evaluation.sim2sim import evaluate_native
-from jaxloco.evaluation.video import render
+from jaxloco.evaluation.video import render, stock_model
 from jaxloco.evaluation.evaluate import command_grid
 cmds = command_grid()[:2]
 rep = evaluate_native(NumpyPolicy.load({str(policy_file)!r}), cmds, 1, episode_s=0.3, record=2)
 assert len(rep['qpos']) == 2 and rep['qpos'][0].shape[1] == 26
-render(rep['qpos'], cmds, {str(out)!r})
+render(rep['qpos'], cmds, {str(out)!r}, stock_model('h1'))
 """
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     run = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
@@ -117,3 +117,40 @@ render(rep['qpos'], cmds, {str(out)!r})
 
     with Image.open(out) as im:
         assert im.n_frames >= 6 and im.size == (256, 192)
+
+
+def test_exported_facts_are_the_envs_robot(flat_env, policy_file):
+    """The policy file carries its env's robot: joint order as the model's qpos addresses and
+    actuators, gains, limits, default pose, spawn height, and the same PD law."""
+    import mujoco
+
+    from jaxloco.deployment.numpy_policy import NumpyPolicy
+    from jaxloco.sim.randomization import RandomizationConfig, sample
+
+    policy = NumpyPolicy.load(policy_file)
+    meta, robot = policy.meta, flat_env.robot
+    assert meta["robot"] == "h1" and meta["base_body"] == robot.base_body
+    model = mujoco.MjModel.from_xml_path(str(robot.scene_xml()))  # the stock scene
+    np.testing.assert_array_equal([model.joint(n).qposadr[0] for n in meta["joint_names"]],
+                                  flat_env.ids.qpos_adr)
+    np.testing.assert_array_equal([model.actuator(n).id for n in meta["joint_names"]],
+                                  np.arange(19))
+    for key in ("kp", "kd", "effort_limit", "default_pose"):
+        np.testing.assert_allclose(meta[key], robot.array(key), err_msg=key)
+    assert meta["spawn_height"] == pytest.approx(flat_env.spawn_height)
+    assert meta["termination"] == {"min_base_height": 0.55, "max_tilt": 1.0}
+    # the numpy PD law is the env's, on random states and targets (saturating some joints)
+    rng = np.random.default_rng(0)
+    data = flat_env._data0
+    neutral = sample(RandomizationConfig(gains_enabled=False), jax.random.PRNGKey(0),
+                     flat_env.mj_model.nbody, 19)
+    for _ in range(3):
+        qpos = data.qpos.at[flat_env.ids.qpos_adr].set(rng.normal(0, 0.5, 19))
+        qvel = data.qvel.at[flat_env.ids.qvel_adr].set(rng.normal(0, 5, 19))
+        target = rng.normal(0, 1.0, 19).astype(np.float32)
+        want = flat_env.pd_torque(data.replace(qpos=qpos, qvel=qvel), jnp.asarray(target),
+                                  neutral)
+        got = policy.pd_torque(target, np.asarray(qpos)[flat_env.ids.qpos_adr],
+                               np.asarray(qvel)[flat_env.ids.qvel_adr])
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-4)
+    assert np.any(np.abs(want) == robot.array("effort_limit"))  # the clip was exercised

@@ -15,9 +15,12 @@ from jaxloco.deployment.numpy_policy import FORMAT_VERSION
 
 def export_policy(path: str | Path, params: dict[str, Any], policy_norm: Any, env: Any,
                   env_name: str, normalize: bool = True, extra: dict | None = None) -> Path:
-    """Write the actor, the observation normaliser and every deployment fact, atomically."""
-    from jaxloco.robots import h1
+    """Write the actor, the observation normaliser and every deployment fact, atomically.
 
+    The facts come from the env the policy was trained on (``env.export_meta()``): its
+    robot's joint order, default pose, action scale, gains and limits, the observation
+    layout, the control and physics periods, and the task's own (command, height scan,
+    terminations)."""
     arrays: dict[str, np.ndarray] = {}
     for i, layer in enumerate(params["actor"]):
         arrays[f"actor/w{i}"] = np.asarray(layer["w"], np.float32)
@@ -30,27 +33,13 @@ def export_policy(path: str | Path, params: dict[str, Any], policy_norm: Any, en
         arrays["obs_mean"] = np.zeros(size, np.float32)
         arrays["obs_var"] = np.ones(size, np.float32) - 1e-8
     arrays["log_std"] = np.asarray(params["log_std"], np.float32)
-    cfg = env.config
     meta = {
         "format_version": FORMAT_VERSION,
         "env": env_name,
         "num_layers": len(params["actor"]),
         "activation": "elu",
-        "obs_layout": [list(x) for x in env.policy_layout],
         "obs_clip": 10.0 if normalize else 1e30,
-        "joint_names": list(h1.JOINT_NAMES),
-        "default_pose": h1.DEFAULT_POSE.tolist(),
-        "action_scale": cfg.action_scale,
-        "kp": h1.KP.tolist(), "kd": h1.KD.tolist(), "effort_limit": h1.EFFORT_LIMIT.tolist(),
-        "ctrl_dt": cfg.ctrl_dt, "physics_dt": cfg.physics.timestep,
-        "command": "[v_x, v_y, w_z] in the yaw-aligned base frame (m/s, m/s, rad/s)",
-        "base_frame": "pelvis; joint_pos is relative to default_pose",
-        "height_scan": ({"offset": cfg.height_scan.offset, "clip": cfg.height_scan.clip,
-                         "size": list(cfg.height_scan.size),
-                         "resolution": cfg.height_scan.resolution,
-                         "value": "clip(base_z - ground_z(point) - offset, -clip, clip); points "
-                                  "on a yaw-aligned grid around the base, y fastest"}
-                        if cfg.height_scan.enabled else None),
+        **env.export_meta(),
         **(extra or {}),
     }
     arrays["meta"] = np.asarray(json.dumps(meta))

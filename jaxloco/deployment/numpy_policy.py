@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""2: the robot (name, base body, spawn height) and the task's terminations travel with the file."""
 
 
 class PolicyFileError(ValueError):

@@ -117,7 +117,8 @@ def evaluate(env: Any, policy: NumpyPolicy, commands: np.ndarray, episodes_per_c
              seed: int = 0, steps: int | None = None, record: int = 0,
              levels: Sequence[int] | None = None,
              terrain_types: Sequence[str] | None = None) -> dict[str, Any]:
-    """Run len(commands) * episodes_per_command episodes in one vmapped scan.
+    """Run len(commands) * episodes_per_command episodes in one vmapped scan. The env's task
+    sets each episode's command (``env.with_command``).
 
     record: keep the qpos trajectory of the first episode of the first ``record`` commands
     (report["qpos"]: list of [T, nq] arrays, cut where the episode ended).
@@ -145,10 +146,7 @@ def evaluate(env: Any, policy: NumpyPolicy, commands: np.ndarray, episodes_per_c
 
     @jax.jit
     def run(rng):
-        state = reset(jax.random.split(rng, n))
-        info = state.info["loco"].replace(command=cmd)
-        obs = state.obs["state"].at[:, 9:12].set(cmd)  # the command slot of the observation
-        state = state.replace(info={**state.info, "loco": info}, obs={**state.obs, "state": obs})
+        state = jax.vmap(env.with_command)(reset(jax.random.split(rng, n)), cmd)
         start = state.pipeline_state.qpos[:, :2]
         zeros = jnp.zeros(n)
         acc = {"alive": jnp.ones(n), "steps": zeros, "fell": zeros, "lin_err": zeros,

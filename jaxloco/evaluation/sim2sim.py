@@ -1,9 +1,11 @@
-"""Sim-to-sim: run an exported policy in native (CPU) MuJoCo with the stock H1 model.
+"""Sim-to-sim: run an exported policy in native (CPU) MuJoCo with its robot's stock model.
 
-No JAX anywhere in the loop: the stock Menagerie scene (all collision shapes active, its own
-2 ms timestep, solver and actuator ranges), an observation built with numpy from ``MjData``
-in the policy file's layout, the numpy-only runner, and the PD law from the policy file at
-every physics step. The metrics match ``jaxloco.evaluation.evaluate`` so the two can be compared.
+No JAX anywhere in the loop: the stock Menagerie scene of the robot the policy file names (all
+collision shapes active, its own timestep, solver and actuator ranges), an observation built
+with numpy from ``MjData`` in the policy file's layout, the numpy-only runner, and the PD law
+from the policy file at every physics step. Everything comes from the ``.npz``: robot, joint
+order, gains, spawn height and terminations. The metrics match
+``jaxloco.evaluation.evaluate`` so the two can be compared.
 """
 
 from __future__ import annotations
@@ -17,11 +19,11 @@ from jaxloco.deployment.numpy_policy import NumpyPolicy
 from jaxloco.evaluation.report import summarize
 
 
-def stock_scene() -> Path:
-    """Menagerie's ``unitree_h1/scene.xml`` (H1 with meshes on a floor)."""
-    from jaxloco.robots.h1 import menagerie_xml
+def stock_scene(robot: str) -> Path:
+    """The stock Menagerie scene (robot with meshes on a floor) of the named robot."""
+    from jaxloco.robots import get_robot
 
-    return menagerie_xml().parent / "scene.xml"
+    return get_robot(robot).scene_xml()
 
 
 def _quat_to_mat(q: np.ndarray) -> np.ndarray:
@@ -30,18 +32,22 @@ def _quat_to_mat(q: np.ndarray) -> np.ndarray:
     return m.reshape(3, 3)
 
 
-class NativeH1:
-    """One native MuJoCo H1 driven by a ``NumpyPolicy`` at its control rate."""
+class NativeRobot:
+    """One native MuJoCo robot (the one the policy file names) driven by a ``NumpyPolicy``
+    at its control rate."""
 
     def __init__(self, policy: NumpyPolicy, model: mujoco.MjModel | None = None):
         self.policy = policy
-        self.model = model if model is not None else mujoco.MjModel.from_xml_path(str(stock_scene()))
+        meta = policy.meta
+        if model is None:
+            model = mujoco.MjModel.from_xml_path(str(stock_scene(meta["robot"])))
+        self.model = model
         self.data = mujoco.MjData(self.model)
+        self.base = self.model.body(meta["base_body"]).id
         names = policy.joint_names
         self.qadr = np.array([self.model.joint(n).qposadr[0] for n in names])
         self.vadr = np.array([self.model.joint(n).dofadr[0] for n in names])
         self.act = np.array([self.model.actuator(n).id for n in names])
-        meta = policy.meta
         ratio = meta["ctrl_dt"] / self.model.opt.timestep
         self.decimation = int(round(ratio))
         if abs(ratio - self.decimation) > 1e-6:
@@ -90,14 +96,23 @@ class NativeH1:
             mujoco.mj_step(self.model, self.data)
         self.last_action = action
 
+    def com_velocity(self) -> np.ndarray:
+        """World velocity of the base body's centre of mass (what the rewards and the
+        tracking errors read, as Isaac Lab's root_lin_vel_w): v + w x (com - origin)."""
+        d = self.data
+        w = _quat_to_mat(d.qpos[3:7]) @ d.qvel[3:6]
+        return d.qvel[0:3] + np.cross(w, d.xipos[self.base] - d.xpos[self.base])
+
 
 def evaluate_native(policy: NumpyPolicy, commands: np.ndarray, episodes_per_command: int = 1,
-                    episode_s: float = 20.0, base_height: float = 0.983,
-                    min_base_height: float = 0.55, max_tilt: float = 1.0,
-                    seed: int = 0, record: int = 0) -> dict:
-    """Episodes of the command grid in native MuJoCo; same report layout as jaxloco.evaluation.evaluate
-    (record: keep the qpos of the first episode of the first ``record`` commands)."""
-    sim = NativeH1(policy)
+                    episode_s: float = 20.0, seed: int = 0, record: int = 0) -> dict:
+    """Episodes of the command grid in native MuJoCo; same report layout as
+    ``jaxloco.evaluation.evaluate`` (record: keep the qpos of the first episode of the first
+    ``record`` commands). Spawn height and terminations are the policy file's."""
+    sim = NativeRobot(policy)
+    base_height = policy.meta["spawn_height"]
+    min_base_height = policy.meta["termination"]["min_base_height"]
+    max_tilt = policy.meta["termination"]["max_tilt"]
     rng = np.random.default_rng(seed)
     steps = int(round(episode_s / policy.meta["ctrl_dt"]))
     n = len(commands) * episodes_per_command
@@ -116,7 +131,7 @@ def evaluate_native(policy: NumpyPolicy, commands: np.ndarray, episodes_per_comm
             rot = _quat_to_mat(d.qpos[3:7])
             yaw = np.arctan2(rot[1, 0], rot[0, 0])
             c, s = np.cos(-yaw), np.sin(-yaw)
-            v = d.qvel[0:3]
+            v = sim.com_velocity()
             v_yaw = np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
             acc["steps"][e] += 1
             acc["lin_err"][e] += np.linalg.norm(command[:2] - v_yaw)

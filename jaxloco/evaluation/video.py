@@ -1,7 +1,7 @@
-"""Render recorded H1 trajectories with the Menagerie meshes (headless MuJoCo renderer).
+"""Render recorded robot trajectories with the Menagerie meshes (headless MuJoCo renderer).
 
 Set ``MUJOCO_GL=egl`` (or ``osmesa``) on a machine without a display. The camera follows the
-pelvis; the command of each episode is written on its frames. ``.gif`` is written with
+base; the command of each episode is written on its frames. ``.gif`` is written with
 Pillow; ``.mp4`` needs imageio with its ffmpeg plugin.
 """
 
@@ -17,23 +17,27 @@ import numpy as np
 from jaxloco.evaluation.sim2sim import stock_scene
 
 
-def render(qpos_episodes: Sequence[np.ndarray], commands: Sequence[np.ndarray], path: str | Path,
-           ctrl_dt: float = 0.02, fps: int = 10, size: tuple[int, int] = (256, 192),
-           model: mujoco.MjModel | None = None) -> Path:
-    """qpos_episodes: per episode a [T, nq] array in Menagerie's qpos layout.
+def stock_model(robot: str) -> mujoco.MjModel:
+    """The robot's stock Menagerie scene (meshes, flat floor), to draw native episodes in."""
+    return mujoco.MjModel.from_xml_path(str(stock_scene(robot)))
 
-    model: the scene to draw them in, with the H1 meshes and the same qpos layout (default:
-    Menagerie's stock flat scene; ``terrain_scene`` gives an env's height field)."""
+
+def render(qpos_episodes: Sequence[np.ndarray], commands: Sequence[np.ndarray], path: str | Path,
+           model: mujoco.MjModel, ctrl_dt: float = 0.02, fps: int = 10,
+           size: tuple[int, int] = (256, 192)) -> Path:
+    """qpos_episodes: per episode a [T, nq] array in ``model``'s qpos layout.
+
+    model: the scene to draw them in, with the robot's meshes (``stock_model`` for the stock
+    flat scene; ``terrain_scene`` for an env's height field)."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     from PIL import Image, ImageDraw
 
-    model = model if model is not None else mujoco.MjModel.from_xml_path(str(stock_scene()))
-    model.vis.headlight.ambient[:] = 0.8  # the H1 is dark: light it from the camera
+    model.vis.headlight.ambient[:] = 0.8  # dark robots: light them from the camera
     model.vis.headlight.diffuse[:] = 0.8
     data = mujoco.MjData(model)
     width, height = size
     renderer = mujoco.Renderer(model, height, width)
-    camera = mujoco.MjvCamera()  # a free camera whose look-at point follows the pelvis
+    camera = mujoco.MjvCamera()  # a free camera whose look-at point follows the base
     camera.distance, camera.elevation, camera.azimuth = 3.5, -15.0, 135.0
     every = max(1, int(round(1.0 / (fps * ctrl_dt))))
     frames = []
@@ -69,8 +73,10 @@ def render(qpos_episodes: Sequence[np.ndarray], commands: Sequence[np.ndarray], 
 
 
 def terrain_scene(env) -> mujoco.MjModel:
-    """A rendering model of ``env``'s robot and height field, with the H1 meshes."""
-    from jaxloco.robots import h1
+    """A rendering model of ``env``'s robot (with its meshes) on the env's ground."""
+    from jaxloco.sim.robot import build_spec
 
     hfield = env.terrain.mujoco_hfield() if env.terrain is not None else None
-    return h1.build_spec(env.config.physics, visual=True, hfield=hfield).compile()
+    spec = build_spec(env.robot, env.config.physics, visual=True, hfield=hfield)
+    env.add_to_scene(spec)
+    return spec.compile()

@@ -1,9 +1,15 @@
-"""Reward terms of the velocity-tracking task, as small pure functions of explicit arrays.
+"""Reward terms as small pure functions of explicit arrays, and the one aggregator.
 
 Every function returns a per-env value of shape ``[...]`` (the leading batch shape of its
 inputs) and is named quantity_kernel after Isaac Lab's ``velocity/mdp/rewards.py``.
-Penalties are returned non-negative; the sign lives in the weight. ``aggregate`` is the one
-place where weights and the control period ``dt`` are applied:
+Penalties are returned non-negative; the sign lives in the weight.
+
+A task declares its reward table once, in its config: term name -> ``Term(fn, weight,
+params, inputs)``. ``fn`` names a function of this module; its array arguments are read by
+name from the quantities the task computes each step (``inputs`` renames an argument where
+the quantity has another name, e.g. a joint group's mask), and ``params`` gives its other
+arguments (a kernel width, a clamp). ``aggregate`` is the one place where weights and the
+control period ``dt`` are applied:
 
     reward_t = sum_k weight_k * term_k(s_t) * dt
 
@@ -12,9 +18,67 @@ place where weights and the control period ``dt`` are applied:
 
 from __future__ import annotations
 
-from typing import Mapping
+import dataclasses
+import inspect
+import math
+import sys
+from typing import Callable, ClassVar, Mapping
 
 import jax.numpy as jnp
+
+
+@dataclasses.dataclass(frozen=True)
+class Term:
+    """One row of a reward table: weight * fn(quantities..., **params) * dt per step.
+
+    ``env.rewards.NAME=W`` on the command line sets the weight (0 turns the term off);
+    ``env.rewards.NAME.params.P=V`` a parameter."""
+
+    fn: str
+    """Name of a reward function of ``jaxloco.tasks.rewards``."""
+    weight: float = 0.0
+    params: dict[str, float] = dataclasses.field(default_factory=dict)
+    """Keyword arguments of ``fn`` that are numbers, not quantities."""
+    inputs: dict[str, str] = dataclasses.field(default_factory=dict)
+    """Argument of ``fn`` -> name of the task quantity passed for it, where they differ."""
+
+    SHORTHAND: ClassVar[str] = "weight"
+
+    def function(self) -> Callable[..., jnp.ndarray]:
+        fn = getattr(sys.modules[__name__], self.fn, None)
+        if fn is None or not callable(fn) or self.fn.startswith("_") or self.fn in _NOT_TERMS:
+            raise ValueError(f"{self.fn!r} is not a reward function of jaxloco.tasks.rewards")
+        return fn
+
+    def arguments(self) -> list[str]:
+        """The quantities this term reads, under the task's names."""
+        args = inspect.signature(self.function()).parameters
+        return [self.inputs.get(a, a) for a in args if a not in self.params]
+
+
+def check_table(table: Mapping[str, Term], quantities: set[str] | None = None) -> None:
+    """Refuse a table with an unknown function, a parameter or input its function does not
+    take, a non-finite weight, or (given the task's quantity names) an input it lacks."""
+    for name, term in table.items():
+        where = f"env.rewards.{name}"
+        if not isinstance(term.weight, (int, float)) or not math.isfinite(term.weight):
+            raise ValueError(f"{where}.weight = {term.weight!r} is not a finite number")
+        try:
+            args = inspect.signature(term.function()).parameters
+        except ValueError as err:
+            raise ValueError(f"{where}.fn: {err}") from None
+        for key in [*term.params, *term.inputs]:
+            if key not in args:
+                raise ValueError(f"{where}: {term.fn} has no argument {key!r} (it takes "
+                                 f"{', '.join(args)})")
+        for key, value in term.params.items():
+            if not math.isfinite(value):
+                raise ValueError(f"{where}.params.{key} = {value!r} is not a finite number")
+        if quantities is not None and term.weight != 0.0:
+            missing = [a for a in term.arguments() if a not in quantities]
+            if missing:
+                raise ValueError(f"{where}: {term.fn} reads {missing}, which this task does "
+                                 f"not compute (it has {', '.join(sorted(quantities))})")
 
 
 def track_lin_vel_xy_exp(command_xy: jnp.ndarray, lin_vel_xy: jnp.ndarray,
@@ -101,15 +165,28 @@ def termination_penalty(terminated: jnp.ndarray) -> jnp.ndarray:
     return terminated.astype(jnp.float32)
 
 
-def aggregate(terms: Mapping[str, jnp.ndarray], weights: Mapping[str, float],
-              dt: float) -> tuple[jnp.ndarray, dict[str, jnp.ndarray]]:
-    """Total reward and the weighted per-term contributions (both already times dt).
+_NOT_TERMS = {"aggregate", "check_table", "evaluate"}
 
-    Terms whose weight is 0 are left out of the total and of the returned contributions.
-    """
-    missing = set(weights) - set(terms)
-    if missing:
-        raise KeyError(f"weights name reward terms that were not computed: {sorted(missing)}")
-    weighted = {k: terms[k] * w * dt for k, w in weights.items() if w != 0.0}
+
+def evaluate(table: Mapping[str, Term], quantities: Mapping[str, jnp.ndarray]
+             ) -> dict[str, jnp.ndarray]:
+    """Unweighted value of every term of non-zero weight, read from the task's quantities."""
+    values = {}
+    for name, term in table.items():
+        if term.weight == 0.0:
+            continue
+        fn = term.function()
+        args = inspect.signature(fn).parameters
+        kwargs = {a: quantities[term.inputs.get(a, a)] for a in args if a not in term.params}
+        values[name] = fn(**kwargs, **term.params)
+    return values
+
+
+def aggregate(table: Mapping[str, Term], values: Mapping[str, jnp.ndarray], dt: float
+              ) -> tuple[jnp.ndarray, dict[str, jnp.ndarray]]:
+    """Total reward and the weighted per-term contributions (both already times dt), from
+    ``evaluate``'s values. Terms whose weight is 0 are left out of both."""
+    weighted = {k: values[k] * term.weight * dt for k, term in table.items()
+                if term.weight != 0.0}
     total = sum(weighted.values()) if weighted else jnp.zeros(())
     return total, weighted

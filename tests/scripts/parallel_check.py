@@ -18,6 +18,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 from jaxloco import config as cfglib  # noqa: E402
+import envs  # noqa: E402,F401  (registers the task definitions)
 from jaxloco.running import experiment  # noqa: E402
 
 TINY = ("ppo.num_envs=8", "ppo.unroll_length=4", "ppo.num_minibatches=1", "ppo.num_epochs=2",

@@ -1,0 +1,54 @@
+"""The contract between an env and the PPO trainer, beyond Brax's ``reset``/``step``.
+
+Every jaxloco env (``jaxloco.sim.env.RobotEnv`` and the tasks on it) implements all of it;
+``make_train`` checks an env against it once, with an error naming what is missing.
+
+- ``reset(rng) -> State``, ``step(state, action) -> State``: Brax's contract; ``State.info``
+  keeps ``"truncation"`` and ``"termination"`` apart, ``State.metrics`` holds per-env
+  metrics (those named ``reward/<term>`` are summed over episodes).
+- ``reset_from(state, rng) -> State``: the next episode of an env whose episode ended in
+  ``state`` (a fresh reset with its curricula moved on); the auto-reset calls it.
+- ``desynchronize(state, rng) -> State``: a freshly reset env with its episode clock started
+  at a random point, so that a batch does not time out at once.
+- ``curriculum_state(state) -> dict`` and ``reset_with_curriculum(rng, curriculum) -> State``:
+  what an env's next episode inherits, and a fresh episode from it (lean checkpoints).
+- ``observation_size`` (``{"state": (D,), "privileged_state": (C,)}``), ``action_size``, ``dt``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol, runtime_checkable
+
+import jax
+from brax.envs.base import State
+
+METHODS = ("reset", "step", "reset_from", "desynchronize", "curriculum_state",
+           "reset_with_curriculum")
+
+
+@runtime_checkable
+class TrainEnv(Protocol):
+    observation_size: Any
+    action_size: int
+    dt: float
+
+    def reset(self, rng: jax.Array) -> State: ...
+
+    def step(self, state: State, action: jax.Array) -> State: ...
+
+    def reset_from(self, state: State, rng: jax.Array) -> State: ...
+
+    def desynchronize(self, state: State, rng: jax.Array) -> State: ...
+
+    def curriculum_state(self, state: State) -> dict[str, jax.Array]: ...
+
+    def reset_with_curriculum(self, rng: jax.Array, curriculum: dict[str, jax.Array]
+                              ) -> State: ...
+
+
+def check(env: Any) -> None:
+    """Raise TypeError naming the methods of the contract that ``env`` lacks."""
+    missing = [m for m in METHODS if not callable(getattr(env, m, None))]
+    if missing:
+        raise TypeError(f"{type(env).__name__} does not implement the trainer's env contract "
+                        f"(jaxloco.learning.protocol): missing {', '.join(missing)}")

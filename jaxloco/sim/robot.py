@@ -1,0 +1,264 @@
+"""The robot description type: one ``Robot`` value per robot, read by every part that needs
+robot facts (the env, observation layouts, export, sim-to-sim, video).
+
+A robot file in ``jaxloco/robots/`` defines ``ROBOT = Robot(...)``: joint order and groups,
+default pose, PD gains, effort limits, action scale, body names, foot contact geoms, where its
+stock Menagerie model lies, and robot-specific edits of that model. ``build_spec`` turns the
+stock model into the MJX training model; ``robot_ids`` looks every index up by name.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Callable, Mapping
+
+import mujoco
+import numpy as np
+
+
+@dataclasses.dataclass(frozen=True)
+class PhysicsConfig:
+    """MJX physics settings of the training model."""
+
+    timestep: float = 0.005
+    """Physics step in seconds (200 Hz)."""
+    iterations: int = 1
+    """Newton solver iterations. Measured on CPU (64 envs, bench/throughput.py): 1 / 2 / 4
+    iterations run 5,787 / 3,560 / 2,612 env steps/s, and over 0.2 s of a moving gait one
+    iteration stays within 8.5e-3 rad (2: 2.7e-3) of a 4-iteration, 8-line-search solve."""
+    ls_iterations: int = 4
+    """Line-search iterations per solver iteration."""
+    matmul_precision: str = "highest"
+    """Matmul precision of the env's reset and step (``jaxloco.precision``): full float32
+    by default, so that GPU TF32 does not reach the contact solver; "" follows the global
+    JAX setting."""
+    foot_friction: float = 1.0
+    """Sliding friction of the foot geoms (a contact uses the max of the pair)."""
+    ground_friction: float = 1.0
+    """Sliding friction of the ground; set it to the low end of a randomised foot friction
+    range so that the foot's draw decides."""
+    joint_frictionloss: float = 0.0
+    """Dry friction of every actuated joint, N m (MJX needs it non-zero in the model for a
+    randomised scale to take effect: it fixes the constraint layout)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Robot:
+    """Everything jaxloco knows of one robot. Per-joint tuples follow ``joint_names``."""
+
+    name: str
+    """The module name under ``jaxloco/robots/`` (what policy files record)."""
+    model_xml: Callable[[], Path]
+    """Path of the stock Menagerie robot XML (no scene), from an installed package."""
+    scene_xml: Callable[[], Path]
+    """Path of the stock Menagerie scene (robot with meshes on a floor), for sim-to-sim."""
+    joint_names: tuple[str, ...]
+    """Actuated joints in policy and actuator order."""
+    groups: Mapping[str, tuple[str, ...]]
+    """Named joint groups (rewards, randomisation); "legs" is required."""
+    default_pose: tuple[float, ...]
+    kp: tuple[float, ...]
+    kd: tuple[float, ...]
+    effort_limit: tuple[float, ...]
+    """Torque limit of each joint's PD output, N m (also the training model's ctrlrange)."""
+    action_scale: float
+    """target = default_pose + action_scale * action."""
+    soft_limit_factor: float
+    """Soft joint limits: this fraction of each joint's range about its centre."""
+    base_body: str
+    """The floating base (its free joint is the root)."""
+    torso_body: str
+    """The body whose collision shapes touching the ground end an episode."""
+    foot_bodies: tuple[str, ...]
+    foot_geoms: tuple[tuple[str, ...], ...]
+    """Names of each foot's contact geoms in the training model (``prepare`` may name them)."""
+    foot_site_pos: tuple[float, float, float]
+    """A site on each sole, in its foot body's frame: foot position and velocity."""
+    hand_bodies: tuple[str, ...] = ()
+    prepare: Callable[[mujoco.MjSpec], None] | None = None
+    """Robot-specific edits of the stock spec before jaxloco's (e.g. naming the foot geoms)."""
+
+    def __post_init__(self):
+        per_joint = {"default_pose": self.default_pose, "kp": self.kp, "kd": self.kd,
+                     "effort_limit": self.effort_limit}
+        for field, values in per_joint.items():
+            if len(values) != len(self.joint_names):
+                raise ValueError(f"robot {self.name}: {field} has {len(values)} values for "
+                                 f"{len(self.joint_names)} joints")
+        for group, members in self.groups.items():
+            unknown = sorted(set(members) - set(self.joint_names))
+            if unknown:
+                raise ValueError(f"robot {self.name}: group {group} names unknown joints "
+                                 f"{unknown}")
+        if len(self.foot_geoms) != len(self.foot_bodies):
+            raise ValueError(f"robot {self.name}: foot_geoms needs one tuple per foot body")
+
+    @property
+    def num_joints(self) -> int:
+        return len(self.joint_names)
+
+    @property
+    def num_feet(self) -> int:
+        return len(self.foot_bodies)
+
+    def array(self, field: str) -> np.ndarray:
+        """A per-joint field as a float32 array."""
+        return np.asarray(getattr(self, field), np.float32)
+
+    def group_mask(self, group: str) -> np.ndarray:
+        """[J] float mask of a joint group."""
+        if group not in self.groups:
+            raise KeyError(f"robot {self.name} has no joint group {group!r}; it has "
+                           f"{', '.join(sorted(self.groups))}")
+        members = set(self.groups[group])
+        return np.array([n in members for n in self.joint_names], dtype=np.float32)
+
+    def foot_site(self, foot: int) -> str:
+        return f"jaxloco_foot{foot}"
+
+    def facts(self) -> dict:
+        """The robot facts a deployed policy needs (JSON-ready)."""
+        return {"robot": self.name, "joint_names": list(self.joint_names),
+                "default_pose": list(self.default_pose), "action_scale": self.action_scale,
+                "kp": list(self.kp), "kd": list(self.kd),
+                "effort_limit": list(self.effort_limit), "base_body": self.base_body}
+
+
+def build_spec(robot: Robot, physics: PhysicsConfig = PhysicsConfig(), *, visual: bool = False,
+               hfield: tuple[np.ndarray, list[float], list[float]] | None = None,
+               ) -> mujoco.MjSpec:
+    """The robot's stock model turned into a training model on a plane (or a height field).
+
+    hfield: (normalised heights [rows, cols], size, geom pos), as from
+    ``jaxloco.sim.terrain.Terrain.mujoco_hfield``; the ground geom is then that height field.
+
+    - visual meshes and mesh assets dropped (unless ``visual``, kept for rendering);
+    - only the foot geoms collide, and only with the ground (``contype`` 0, ``conaffinity``
+      1 on the feet; the ground the other way round), with condim 3;
+    - motors' control ranges set to the robot's effort limits (torques come from our PD law);
+    - Newton solver with few iterations and Euler damping disabled, for MJX speed;
+    - one site per sole (``Robot.foot_site``).
+    A task adds its own bodies to the returned spec before compiling.
+    """
+    spec = mujoco.MjSpec.from_file(str(robot.model_xml()))
+    if robot.prepare is not None:
+        robot.prepare(spec)
+    if not visual:
+        for geom in list(spec.geoms):
+            if geom.type == mujoco.mjtGeom.mjGEOM_MESH:
+                spec.delete(geom)
+        for mesh in list(spec.meshes):
+            spec.delete(mesh)
+    feet = {name for names in robot.foot_geoms for name in names}
+    found = set()
+    for geom in spec.geoms:
+        if geom.name in feet:
+            found.add(geom.name)
+            geom.contype, geom.conaffinity = 0, 1
+            geom.friction = [physics.foot_friction, 0.005, 0.0001]
+            geom.condim = 3
+        elif geom.type != mujoco.mjtGeom.mjGEOM_MESH:
+            geom.contype, geom.conaffinity = 0, 0
+    if found != feet:
+        raise ValueError(f"robot {robot.name}: foot geoms {sorted(feet - found)} are not in "
+                         "the model")
+    for i, body in enumerate(robot.foot_bodies):
+        spec.body(body).add_site(name=robot.foot_site(i), pos=list(robot.foot_site_pos))
+    for name, limit in zip(robot.joint_names, robot.effort_limit):
+        spec.actuator(name).ctrlrange = [-float(limit), float(limit)]
+    ground = dict(name="floor", contype=1, conaffinity=0, rgba=[0.8, 0.8, 0.8, 1],
+                  friction=[physics.ground_friction, 0.005, 0.0001])
+    if hfield is None:
+        spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05], **ground)
+    else:
+        data, size, pos = hfield
+        spec.add_hfield(name="terrain", size=list(size), nrow=data.shape[0], ncol=data.shape[1],
+                        userdata=np.asarray(data, np.float32).ravel().tolist())
+        spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname="terrain",
+                                pos=list(pos), **ground)
+    if physics.joint_frictionloss > 0:
+        for name in robot.joint_names:
+            spec.joint(name).frictionloss = physics.joint_frictionloss
+    opt = spec.option
+    opt.timestep = physics.timestep
+    opt.solver = mujoco.mjtSolver.mjSOL_NEWTON
+    opt.iterations = physics.iterations
+    opt.ls_iterations = physics.ls_iterations
+    opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_EULERDAMP
+    return spec
+
+
+_PRIMITIVES = (int(mujoco.mjtGeom.mjGEOM_BOX), int(mujoco.mjtGeom.mjGEOM_CAPSULE),
+               int(mujoco.mjtGeom.mjGEOM_SPHERE))
+
+
+@dataclasses.dataclass(frozen=True)
+class RobotIds:
+    """Indices into MuJoCo arrays, looked up by name once per compiled model."""
+
+    qpos_adr: np.ndarray    # [J] qpos addresses of the joints
+    qvel_adr: np.ndarray    # [J] qvel addresses of the joints
+    actuator: np.ndarray    # [J] actuator ids of the joints
+    base_body: int
+    foot_sites: np.ndarray  # [F]
+    foot_geoms: tuple[np.ndarray, ...]  # per foot, its contact geom ids
+    torso_geoms: np.ndarray  # primitive collision shapes of the torso body
+    floor_geom: int
+    soft_lower: np.ndarray  # [J] soft joint limits
+    soft_upper: np.ndarray
+
+
+def robot_ids(robot: Robot, model: mujoco.MjModel) -> RobotIds:
+    """Look up every id the env needs by name."""
+    joints = [model.joint(n) for n in robot.joint_names]
+    lo = np.array([j.range[0] for j in joints], dtype=np.float32)
+    hi = np.array([j.range[1] for j in joints], dtype=np.float32)
+    mid, half = (lo + hi) / 2, (hi - lo) / 2 * robot.soft_limit_factor
+    torso = model.body(robot.torso_body).id
+    torso_geoms = [g for g in range(model.ngeom)
+                   if model.geom_bodyid[g] == torso and int(model.geom_type[g]) in _PRIMITIVES]
+    return RobotIds(
+        qpos_adr=np.array([j.qposadr[0] for j in joints]),
+        qvel_adr=np.array([j.dofadr[0] for j in joints]),
+        actuator=np.array([model.actuator(n).id for n in robot.joint_names]),
+        base_body=model.body(robot.base_body).id,
+        foot_sites=np.array([model.site(robot.foot_site(i)).id for i in range(robot.num_feet)]),
+        foot_geoms=tuple(np.array([model.geom(n).id for n in names])
+                         for names in robot.foot_geoms),
+        torso_geoms=np.array(torso_geoms, dtype=np.int64),
+        floor_geom=model.geom("floor").id,
+        soft_lower=mid - half,
+        soft_upper=mid + half,
+    )
+
+
+def lowest_points(model: mujoco.MjModel, data: mujoco.MjData, geoms: np.ndarray) -> np.ndarray:
+    """Lowest world z of each primitive geom (box, capsule, sphere) in ``data``'s pose."""
+    out = []
+    for g in geoms:
+        kind, size = int(model.geom_type[g]), model.geom_size[g]
+        rot_z = data.geom_xmat[g].reshape(3, 3)[2, :]  # world z of the local axes
+        z = data.geom_xpos[g, 2]
+        if kind == mujoco.mjtGeom.mjGEOM_BOX:
+            out.append(z - np.sum(np.abs(rot_z) * size))
+        elif kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+            out.append(z - abs(rot_z[2]) * size[1] - size[0])
+        elif kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+            out.append(z - size[0])
+        else:
+            raise ValueError(f"geom {g} is not a box, capsule or sphere")
+    return np.asarray(out)
+
+
+def standing_height(robot: Robot, model: mujoco.MjModel, ids: RobotIds) -> float:
+    """Base height at which the lowest foot geom just touches z = 0 in the default pose.
+
+    (Isaac Lab spawns its H1 at 1.05 m; with Menagerie's kinematics that leaves the feet
+    about 9 cm in the air, so jaxloco spawns where the feet rest on the ground.)
+    """
+    data = mujoco.MjData(model)
+    data.qpos[:7] = [0, 0, 0, 1, 0, 0, 0]
+    data.qpos[ids.qpos_adr] = robot.default_pose
+    mujoco.mj_kinematics(model, data)
+    return float(-lowest_points(model, data, np.concatenate(ids.foot_geoms)).min())
