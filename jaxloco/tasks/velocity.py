@@ -239,8 +239,9 @@ class VelocityTask(RobotEnv):
         time_left = info.command_time_left - cfg.ctrl_dt
         new_cmd, new_heading, new_standing = self._sample_command(k_cmd, info.command_range_x)
         resample = time_left <= 0.0
-        track = values.get("track_lin_vel_xy_exp", R.track_lin_vel_xy_exp(
-            signals["command_xy"], signals["lin_vel_xy"]))
+        # The command curriculum judges an episode by its mean linear tracking kernel.
+        track = (values["track_lin_vel_xy_exp"] if "track_lin_vel_xy_exp" in values
+                 else R.track_lin_vel_xy_exp(signals["command_xy"], signals["lin_vel_xy"]))
         info = info.replace(
             feet_air_time=air, feet_contact_time=stance, track_sum=info.track_sum + track,
             command=jnp.where(resample, new_cmd, info.command),
