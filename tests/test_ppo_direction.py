@@ -1,0 +1,121 @@
+"""The PPO update moves the policy the right way, and a time-out inside the real rollout
+bootstraps from the value of the true terminal observation."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxloco.learning import losses
+from jaxloco.learning import networks as nn
+from jaxloco.learning.ppo import PPOConfig, Transition, make_train, policy_apply
+
+SMALL = PPOConfig(num_envs=2, unroll_length=2, actor_hidden=(32, 16), critic_hidden=(32, 16),
+                  desynchronize=False)
+
+
+@pytest.fixture(scope="module")
+def start(flat_env):
+    """A 2-env trainer and its initial state (every env at step 0 of its episode)."""
+    trainer = make_train(SMALL, flat_env)
+    return trainer, jax.jit(trainer.init)(jax.random.PRNGKey(0))
+
+
+# ------------------------------------------------------------------ direction of the update
+
+N = 256  # synthetic samples: one step of 256 one-step episodes
+
+
+def synthetic_batch(ts, env):
+    """Transitions of the current policy with advantage +1 where the first action dimension
+    was sampled above the mean and -1 where below, exactly balanced.
+
+    Each episode lasts one step and terminates (termination = done = 1) with value and
+    next value 0, so GAE gives A = r (delta = r + 0 - 0) and the return r. The second half
+    mirrors the first in the first action dimension, so the rewards +1, -1 have mean 0 and
+    standard deviation 1 and the advantage normalisation leaves them as they are.
+    """
+    k_obs, k_crit, k_eps = jax.random.split(jax.random.PRNGKey(1), 3)
+    obs = jax.random.normal(k_obs, (N, env.observation_size["state"][0]))
+    critic_obs = jax.random.normal(k_crit, (N, env.observation_size["privileged_state"][0]))
+    eps = jax.random.normal(k_eps, (N // 2, env.action_size))
+    eps = eps.at[:, 0].set(jnp.abs(eps[:, 0]))
+    eps = jnp.concatenate([eps, eps.at[:, 0].multiply(-1.0)])
+    reward = jnp.where(jnp.arange(N) < N // 2, 1.0, -1.0)
+    mean = policy_apply(ts.params, ts.policy_norm, obs)
+    action = mean + jnp.exp(ts.params["log_std"]) * eps
+    log_prob = nn.gaussian_log_prob(mean, ts.params["log_std"], action)
+    zeros, ones = jnp.zeros(N), jnp.ones(N)
+    tr = Transition(obs=obs, critic_obs=critic_obs, action=action, log_prob=log_prob, mean=mean,
+                    value=zeros, next_value=zeros, reward=reward, termination=ones, done=ones)
+    return jax.tree.map(lambda x: x[None], tr), reward  # [T = 1, B = N, ...]
+
+
+def objective(params, ts, tr, adv):
+    """(PPO loss, per-sample log-prob of the taken actions) under ``params``, through the
+    shipped networks and loss; the rollout's values are 0 and the returns equal the
+    advantages (see synthetic_batch)."""
+    mean = policy_apply(params, ts.policy_norm, tr.obs)
+    log_prob = nn.gaussian_log_prob(mean, params["log_std"], tr.action)
+    value = nn.mlp_apply(params["critic"], ts.critic_norm.apply(tr.critic_obs))[..., 0]
+    loss, _ = losses.ppo_loss(log_prob, tr.log_prob, adv, value, tr.value, adv,
+                              nn.gaussian_entropy(params["log_std"]), SMALL.clip,
+                              SMALL.value_coef, SMALL.entropy_coef)
+    return float(loss), np.asarray(log_prob)
+
+
+def test_ppo_update_lowers_the_loss_and_favours_positive_advantages(flat_env, start):
+    _, ts = start
+    config = dataclasses.replace(SMALL, num_envs=N, unroll_length=1, num_epochs=2,
+                                 num_minibatches=2, schedule="fixed", learning_rate=1e-3)
+    update = jax.jit(make_train(config, flat_env).update)
+    traj, adv = synthetic_batch(ts, flat_env)
+    flat = jax.tree.map(lambda x: x[0], traj)
+    loss0, logp0 = objective(ts.params, ts, flat, adv)
+    positive = np.asarray(adv) > 0
+
+    def changes(lr):
+        """(change of the loss, of the mean log-prob of the +A and of the -A actions) after
+        one update (2 epochs x 2 minibatches of Adam steps) at learning rate ``lr``."""
+        params, *_ = update(ts.replace(lr=jnp.asarray(lr, jnp.float32)), traj,
+                            jax.random.PRNGKey(2))
+        loss, logp = objective(params, ts, flat, adv)
+        return (loss - loss0, float(np.mean((logp - logp0)[positive])),
+                float(np.mean((logp - logp0)[~positive])))
+
+    d_loss, d_pos, d_neg = changes(1e-3)
+    assert d_loss < 0 and d_pos > 0 and d_neg < 0, (d_loss, d_pos, d_neg)
+    # The same update with its step negated (p + lr u instead of p - lr u) goes the other
+    # way on every count: these checks see a flipped sign.
+    d_loss, d_pos, d_neg = changes(-1e-3)
+    assert d_loss > 0 and d_pos < 0 and d_neg > 0, (d_loss, d_pos, d_neg)
+
+
+# ------------------------------------------------------------------ time-out bootstrap
+
+def test_time_out_in_the_rollout_bootstraps_from_the_terminal_observation(flat_env, start):
+    trainer, ts = start
+    rollout = jax.jit(trainer.rollout)
+    sim = ts.env_state.info["sim"]
+
+    def from_step(first):
+        """The rollout of ``ts`` with env 0 starting at step ``first`` of its episode."""
+        s = ts.env_state.replace(info={**ts.env_state.info,
+                                       "sim": sim.replace(step=sim.step.at[0].set(first))})
+        return rollout(ts.replace(env_state=s), jax.random.PRNGKey(3))[3]
+
+    timed_out = from_step(flat_env.episode_steps - 1)  # its first step reaches the limit
+    running = from_step(0)  # the same physics (the step count is in no observation)
+    # env 0's first step: a truncation, not a termination
+    assert float(timed_out.done[0, 0]) == 1.0 and float(timed_out.termination[0, 0]) == 0.0
+    assert float(running.done[0, 0]) == 0.0
+    # next_value is V of the observation the episode really reached, as in the unbroken
+    # episode, where it is also the value of the next transition...
+    np.testing.assert_allclose(running.next_value[0, 0], running.value[1, 0], rtol=1e-6)
+    np.testing.assert_allclose(timed_out.next_value[0, 0], running.next_value[0, 0], rtol=1e-6)
+    # ...and not V of the reset observation that replaced it (the next transition's value)
+    assert abs(float(timed_out.next_value[0, 0] - timed_out.value[1, 0])) > 1e-3
+    # env 1 ran the same in both
+    np.testing.assert_array_equal(timed_out.next_value[:, 1], running.next_value[:, 1])
