@@ -34,7 +34,7 @@ class RandomizationConfig:
     kd_scale: tuple[float, float] = (0.9, 1.1)
     gains_enabled: bool = True
     joint_friction_scale: tuple[float, float] = (0.5, 2.0)
-    """Joint friction loss x U(lo, hi) (applied to a 0.1 N m base when the model has none)."""
+    """Joint friction loss x U(lo, hi); nothing to scale unless physics.joint_frictionloss > 0."""
     joint_damping_scale: tuple[float, float] = (0.8, 1.2)
     armature_scale: tuple[float, float] = (1.0, 1.05)
     joint_dynamics_enabled: bool = True
