@@ -72,16 +72,30 @@ def main(argv: list[str] | None = None) -> int:
     if args.backend == "mujoco":
         from jaxloco.evaluation.sim2sim import evaluate_native
 
+        from jaxloco.evaluation.sim2sim import native_model
+        from jaxloco.sim import terrain as T
+
         per = args.episodes or 1
         commands = _commands(args, task)
-        seconds = args.seconds or task.config().episode_length_s
-        print(f"sim-to-sim: {path} in native MuJoCo (stock {policy.meta['robot']} scene), "
-              f"{len(commands)} commands x {per} episodes of {seconds:.0f} s")
-        report = evaluate_native(policy, commands, per, episode_s=seconds, seed=args.seed,
-                                 record=args.video_episodes if args.video else 0)
+        task_config = task.config()
+        seconds = args.seconds or task_config.episode_length_s
+        terrain = T.generate(task_config.terrain) if task_config.terrain_enabled else None
+        ground = "its terrain grid" if terrain is not None else "a floor"
+        print(f"sim-to-sim: {path} in native MuJoCo (stock {policy.meta['robot']} model on "
+              f"{ground}), {len(commands)} commands x {per} episodes of {seconds:.0f} s")
+        try:
+            report = evaluate_native(policy, commands, per, episode_s=seconds, seed=args.seed,
+                                     record=args.video_episodes if args.video else 0,
+                                     terrain=terrain, levels=args.levels,
+                                     terrain_types=args.terrain_types,
+                                     pos_xy=task_config.reset.pos_xy)
+        except ev.TileSelectionError as err:
+            print(f"error: {err} ({name}: --levels / --terrain-types)", file=sys.stderr)
+            return 2
         return _finish(report, commands, args, policy.meta["ctrl_dt"], path, name, "mujoco",
-                       {"episode_s": seconds, "noise": False, "device": "cpu (native MuJoCo)"},
-                       lambda: _stock(policy.meta["robot"]))
+                       {"episode_s": seconds, "noise": False, "levels": args.levels,
+                        "terrain_types": args.terrain_types, "device": "cpu (native MuJoCo)"},
+                       lambda: native_model(policy.meta["robot"], terrain))
     env_config = ev.eval_env_config(task.config(), noise=args.noise)
     if args.seconds:
         env_config = dataclasses.replace(env_config, episode_length_s=args.seconds)
@@ -116,12 +130,6 @@ def _commands(args, task):
     if args.command:
         return np.array(args.command, np.float32)
     return ev.command_grid(ev.grid_for(task.config().commands))
-
-
-def _stock(robot):
-    from jaxloco.evaluation.video import stock_model
-
-    return stock_model(robot)
 
 
 def _scene(env):

@@ -192,3 +192,54 @@ def test_terrain_columns_by_type():
                                                                 T.TYPES.index("wave")]
     with pytest.raises(ValueError, match="unknown terrain types \\['stair'\\]"):
         terrain_columns(terrain, ["stair"])
+
+
+@pytest.fixture(scope="module")
+def rough_policy(rough, tmp_path_factory):
+    from jaxloco.deployment.export import export_policy
+    from jaxloco.deployment.numpy_policy import NumpyPolicy
+    from jaxloco.learning import networks as nn
+    from jaxloco.learning.normalizer import Normalizer
+
+    params = {"actor": nn.mlp_init(jax.random.PRNGKey(0), (256, 8, 19), 0.01),
+              "log_std": jnp.zeros(19)}
+    path = tmp_path_factory.mktemp("rough_policy") / "p.npz"
+    return NumpyPolicy.load(export_policy(path, params, Normalizer.create(256), rough[0],
+                                          "h1_rough"))
+
+
+def test_native_terrain_scan_matches_mjx(rough, stepped, rough_policy):
+    """Native MuJoCo on the same height field (stock H1, every collision shape): the height
+    scan read off the native scene with rays equals MJX's, on robots standing on their
+    tiles."""
+    import mujoco
+
+    from jaxloco.evaluation.sim2sim import NativeRobot, native_model
+
+    env = rough[0]
+    sim = NativeRobot(rough_policy, native_model("h1", env.terrain))
+    relief = [np.ptp(np.asarray(stepped.obs["privileged_state"][i, 69:256])) for i in range(N)]
+    assert max(relief) > 0.02  # some robot stands on uneven ground
+    for i in range(N):
+        sim.data.qpos[:] = np.asarray(stepped.pipeline_state.qpos[i])
+        sim.data.qvel[:] = np.asarray(stepped.pipeline_state.qvel[i])
+        mujoco.mj_forward(sim.model, sim.data)
+        native = sim.observation(np.asarray(stepped.info["task"].command[i]))
+        mjx_scan = np.asarray(stepped.obs["privileged_state"][i, 69:256])
+        np.testing.assert_allclose(native[69:256], mjx_scan, atol=1e-4)
+
+
+def test_native_evaluation_on_the_terrain_grid(rough, rough_policy):
+    from jaxloco.evaluation.sim2sim import evaluate_native
+    from jaxloco.evaluation.tiles import TileSelectionError
+
+    env = rough[0]
+    report = evaluate_native(rough_policy, np.array([[0.5, 0, 0]], np.float32), 3,
+                             episode_s=0.1, terrain=env.terrain, levels=[2],
+                             terrain_types=["boxes", "wave"])
+    assert [r["level"] for r in report["per_level"]] == [2]
+    assert {k: r["episodes"] for k, r in report["per_terrain_type"].items()} == {"boxes": 2,
+                                                                                 "wave": 1}
+    assert report["overall"]["episode_length_s"] == pytest.approx(0.1)  # none fell in 0.1 s
+    with pytest.raises(TileSelectionError, match="need a task with terrain"):
+        evaluate_native(rough_policy, np.zeros((1, 3), np.float32), 1, levels=[1])

@@ -20,7 +20,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxloco.deployment.numpy_policy import NumpyPolicy
-from jaxloco.sim.terrain import TYPES
+from jaxloco.evaluation.tiles import (TileSelectionError, column_types,  # noqa: F401
+                                      terrain_columns, tile_placement)
 from jaxloco.evaluation.report import format_table, summarize  # noqa: F401  (re-exported)
 
 DEFAULT_GRID = {
@@ -71,46 +72,6 @@ def jax_policy(policy: NumpyPolicy):
         return x
 
     return act
-
-
-class TileSelectionError(ValueError):
-    """Terrain levels or types that the env cannot place episodes on."""
-
-
-def tile_placement(n: int, num_levels: int, num_cols: int, levels: Sequence[int] | None = None,
-                   columns: Sequence[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """(level, column) of each of n episodes over the chosen levels and terrain columns
-    (default: all): episode i takes tile i mod (levels x columns), levels varying fastest, so
-    every chosen tile gets an episode before any gets a second."""
-    chosen = []
-    for name, pick, size in (("levels", levels, num_levels), ("columns", columns, num_cols)):
-        pick = np.arange(size) if pick is None else np.asarray(pick, np.int64)
-        if pick.size == 0 or pick.min() < 0 or pick.max() >= size:
-            raise TileSelectionError(f"terrain {name} {pick.tolist()} outside "
-                                     f"0..{size - 1}")
-        chosen.append(pick)
-    lv, co = chosen
-    tile = np.arange(n) % (len(lv) * len(co))
-    return lv[tile % len(lv)], co[tile // len(lv)]
-
-
-def column_types(terrain: Any) -> np.ndarray:
-    """The sub-terrain name of each column of ``terrain``."""
-    return np.asarray(TYPES)[terrain.types]
-
-
-def terrain_columns(terrain: Any, types: Sequence[str] | None) -> np.ndarray | None:
-    """The columns of ``terrain`` holding any of ``types`` (None: all columns)."""
-    if types is None:
-        return None
-    unknown = sorted(set(types) - set(TYPES))
-    if unknown:
-        raise TileSelectionError(f"unknown terrain types {unknown}; known: "
-                                 f"{', '.join(TYPES)}")
-    columns = np.flatnonzero(np.isin(column_types(terrain), list(types)))
-    if columns.size == 0:
-        raise TileSelectionError(f"this terrain has no column of {list(types)}")
-    return columns
 
 
 def evaluate(env: Any, policy: NumpyPolicy, commands: np.ndarray, episodes_per_command: int,

@@ -7,7 +7,8 @@ the corner of tile (0, 0), and a flat border surrounds the tiles.
 
 ``height_at`` evaluates the surface exactly as MuJoCo triangulates a height field (each cell
 split along its (r, c)-(r+1, c+1) diagonal), so the height scan and the ground height agree
-with what the feet collide with and with ``mj_ray``.
+with what the feet collide with and with ``mj_ray``. The module imports numpy only (JAX
+inside ``height_at``), so that native MuJoCo sim-to-sim can build the same terrain.
 """
 
 from __future__ import annotations
@@ -15,7 +16,6 @@ from __future__ import annotations
 import dataclasses
 import math
 
-import jax.numpy as jnp
 import numpy as np
 
 TYPES = ("pyramid_stairs", "inverted_pyramid_stairs", "boxes", "random_rough",
@@ -157,8 +157,11 @@ def generate(cfg: TerrainConfig) -> Terrain:
                    types=types, config=cfg)
 
 
-def height_at(heights: jnp.ndarray, x0: float, spacing: float, xy: jnp.ndarray) -> jnp.ndarray:
-    """Surface height under [..., 2] world points, MuJoCo's triangulation; clamped at edges."""
+def height_at(heights, x0: float, spacing: float, xy):
+    """Surface height under [..., 2] world points (JAX arrays), MuJoCo's triangulation;
+    clamped at the edges."""
+    import jax.numpy as jnp
+
     rows, cols = heights.shape
     c = jnp.clip((xy[..., 0] - x0) / spacing, 0.0, cols - 1 - 1e-4)
     r = jnp.clip((xy[..., 1] - x0) / spacing, 0.0, rows - 1 - 1e-4)
