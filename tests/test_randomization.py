@@ -103,7 +103,8 @@ BASE, OFFSET, FRICTION, MASS, COM, LINKS, KP, KD, JFRICTION, DAMPING, ARMATURE, 
 # Identical envs of one batch agree only up to float rounding: XLA vectorises the batch
 # on CPU, and the neutral COPY, in the other half of the batch, departs from BASE by
 # 2.4e-5 (qpos and qvel, after 4 steps; 2.4e-7 after one) where a copy next to BASE
-# agrees exactly. ROUNDING is 4x that; every effect below departs by 0.01 or more.
+# agrees exactly. ROUNDING is 4x that. Every effect below departs by 0.05 or more
+# (the least: joint friction x 2, 0.056), so EFFECT is 40x the rounding and 50x below.
 ROUNDING = 1e-4
 EFFECT = 1e-3
 
@@ -132,7 +133,7 @@ def moved(env):
     sim = s.info["sim"]
     timer = sim.push_time_left.at[PUSHED].set(0.0).at[PUSHED_LATER].set(0.5 * e.dt)
     s = s.replace(info={**s.info, "sim": sim.replace(push_time_left=timer)})
-    actions = 0.5 * jnp.sin(jnp.arange(19)[None] + jnp.arange(STEPS + 1)[:, None])
+    actions = 0.5 * jnp.sin(jnp.arange(19)[None] + jnp.arange(STEPS)[:, None])
     states = []
     for t in range(STEPS):
         a = jnp.stack([actions[t]] * N)
