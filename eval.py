@@ -42,7 +42,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--backend", choices=("mjx", "mujoco"), default="mjx",
                         help="mujoco: sim-to-sim in native CPU MuJoCo with the robot's stock model "
                         "and the numpy runner (no JAX in the loop)")
+    parser.add_argument("--scene", choices=("task", "stairs"), default="task",
+                        help="with --backend mujoco: the task's own ground (default), or a "
+                        "straight staircase of boxes (--step-height)")
+    parser.add_argument("--step-height", type=float, default=0.2,
+                        help="riser height of --scene stairs, m (8 risers, 0.3 m treads)")
     args = parser.parse_args(argv)
+    if args.scene == "stairs" and args.backend != "mujoco":
+        parser.error("--scene stairs needs --backend mujoco")
+    if not 0.0 < args.step_height <= 0.5:
+        parser.error(f"--step-height {args.step_height} is outside (0, 0.5] m")
 
     import dataclasses
     import os
@@ -79,6 +88,8 @@ def main(argv: list[str] | None = None) -> int:
         commands = _commands(args, task)
         task_config = task.config()
         seconds = args.seconds or task_config.episode_length_s
+        if args.scene == "stairs":
+            return _stairs(args, policy, path, name, per, seconds)
         terrain = T.generate(task_config.terrain) if task_config.terrain_enabled else None
         ground = "its terrain grid" if terrain is not None else "a floor"
         print(f"sim-to-sim: {path} in native MuJoCo (stock {policy.meta['robot']} model on "
@@ -130,6 +141,33 @@ def _commands(args, task):
     if args.command:
         return np.array(args.command, np.float32)
     return ev.command_grid(ev.grid_for(task.config().commands))
+
+
+def _stairs(args, policy, path, name, per, seconds) -> int:
+    """Native MuJoCo on a staircase of boxes: success, falls and height climbed per command
+    (default commands: forward at 0.5 and 0.8 m/s)."""
+    import numpy as np
+
+    from jaxloco.evaluation.sim2sim import evaluate_stairs, format_stairs, stairs_model
+
+    commands = (np.array(args.command, np.float32) if args.command
+                else np.array([[0.5, 0, 0], [0.8, 0, 0]], np.float32))
+    print(f"sim-to-sim on stairs: {path}, {len(commands)} commands x {per} episodes of up to "
+          f"{seconds:.0f} s")
+    report = evaluate_stairs(policy, args.step_height, commands, per, episode_s=seconds,
+                             seed=args.seed, record=args.video_episodes if args.video else 0)
+    qpos = report.pop("qpos", None)
+    report.update(policy=str(path), env=name, backend="mujoco-stairs", seed=args.seed)
+    print(format_stairs(report))
+    if args.json:
+        args.json.write_text(json.dumps(report, indent=2))
+        print(f"report: {args.json}")
+    if args.video:
+        from jaxloco.evaluation.video import render
+
+        scene = stairs_model(policy.meta["robot"], args.step_height)
+        print(f"video: {render(qpos, commands[: len(qpos)], args.video, scene, policy.meta['ctrl_dt'])}")
+    return 0
 
 
 def _scene(env):

@@ -154,3 +154,21 @@ def test_exported_facts_are_the_envs_robot(flat_env, policy_file):
                                np.asarray(qvel)[flat_env.ids.qvel_adr])
         np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-4)
     assert np.any(np.abs(want) == robot.array("effort_limit"))  # the clip was exercised
+
+
+def test_stairs_scene_is_real_boxes(policy_file):
+    """--scene stairs: a staircase of box geoms the height rays see (ground = riser count x
+    height under each tread), and an episode report per command."""
+    from jaxloco.deployment.numpy_policy import NumpyPolicy
+    from jaxloco.evaluation.sim2sim import NativeRobot, evaluate_stairs, stairs_model
+
+    policy = NumpyPolicy.load(policy_file)
+    sim = NativeRobot(policy, stairs_model("h1", 0.2, steps=3, tread=0.3))
+    sim.reset((0.0, 0.0))
+    # before the stairs, on tread 1 (x = 1.45: two risers up) and on the landing
+    np.testing.assert_allclose(sim.ground(np.array([[0.5, 0.0], [1.45, 0.0], [3.0, 0.2]])),
+                               [0.0, 0.4, 0.6], atol=1e-6)
+    report = evaluate_stairs(policy, 0.2, np.array([[0.5, 0, 0]], np.float32), 1,
+                             episode_s=0.1, steps=3)
+    row = report["per_command"][0]
+    assert row["episodes"] == 1 and row["success_rate"] == 0.0 and row["climbed_m"] == 0.0

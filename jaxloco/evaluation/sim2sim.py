@@ -214,3 +214,76 @@ def evaluate_native(policy: NumpyPolicy, commands: np.ndarray, episodes_per_comm
     if record:
         report["qpos"] = recorded
     return report
+
+
+def stairs_model(robot: str, step_height: float, steps: int = 8, tread: float = 0.3,
+                 width: float = 3.0, start: float = 1.0, landing: float = 3.0) -> mujoco.MjModel:
+    """The robot's stock scene with a straight staircase of real boxes along +x: ``steps``
+    risers of ``step_height`` and ``tread`` m treads from x = ``start``, then a landing."""
+    spec = mujoco.MjSpec.from_file(str(stock_scene(robot)))
+    end = start + steps * tread + landing
+    for i in range(steps):
+        x0, top = start + i * tread, (i + 1) * step_height
+        spec.worldbody.add_geom(name=f"step{i}", type=mujoco.mjtGeom.mjGEOM_BOX,
+                                size=[(end - x0) / 2, width / 2, top / 2],
+                                pos=[(x0 + end) / 2, 0.0, top / 2], rgba=[0.6, 0.55, 0.5, 1])
+    return spec.compile()
+
+
+def evaluate_stairs(policy: NumpyPolicy, step_height: float, commands: np.ndarray,
+                    episodes_per_command: int = 10, episode_s: float = 20.0, seed: int = 0,
+                    yaw: float = 0.3, steps: int = 8, tread: float = 0.3,
+                    record: int = 0) -> dict:
+    """Climb ``stairs_model``'s staircase: each episode starts 1 m before the first riser,
+    facing the stairs within U(-yaw, yaw) rad, under a fixed command. Success: the base
+    reaches the top landing (0.2 m past the last riser) without a fall; the report gives
+    success, falls and the mean height climbed (the highest ground under the base) per
+    command."""
+    sim = NativeRobot(policy, stairs_model(policy.meta["robot"], step_height, steps, tread))
+    term = policy.meta["termination"]
+    rng = np.random.default_rng(seed)
+    top_x = 1.0 + steps * tread + 0.2
+    horizon = int(round(episode_s / policy.meta["ctrl_dt"]))
+    rows, recorded = [], []
+    for c, command in enumerate(np.asarray(commands, np.float32)):
+        outcome = {"success": 0, "falls": 0, "climbed": []}
+        for e in range(episodes_per_command):
+            sim.reset((0.0, 0.0), yaw=float(rng.uniform(-yaw, yaw)))
+            climbed, traj = 0.0, []
+            for _ in range(horizon):
+                sim.step(command)
+                d = sim.data
+                if c < record and e == 0:
+                    traj.append(d.qpos.copy())
+                ground = sim.ground(d.qpos[None, :2])[0]
+                climbed = max(climbed, ground)
+                rot = _quat_to_mat(d.qpos[3:7])
+                if (not np.all(np.isfinite(d.qpos)) or d.qpos[2] - ground < term["min_base_height"]
+                        or -rot[2, 2] > -np.cos(term["max_tilt"])):
+                    outcome["falls"] += 1
+                    break
+                if d.qpos[0] > top_x:
+                    outcome["success"] += 1
+                    break
+            outcome["climbed"].append(climbed)
+            if traj:
+                recorded.append(np.array(traj))
+        rows.append({"command": [float(x) for x in command], "episodes": episodes_per_command,
+                     "success_rate": outcome["success"] / episodes_per_command,
+                     "fall_rate": outcome["falls"] / episodes_per_command,
+                     "climbed_m": float(np.mean(outcome["climbed"]))})
+    report = {"step_height": step_height, "steps": steps, "tread": tread, "per_command": rows}
+    if record:
+        report["qpos"] = recorded
+    return report
+
+
+def format_stairs(report: dict) -> str:
+    head = f"{'v_x':>5} {'v_y':>5} {'w_z':>5} | {'episodes':>8} {'success':>8} {'falls':>6} {'climbed m':>9}"
+    lines = [f"stairs: {report['steps']} x {report['step_height']:.3f} m risers, "
+             f"{report['tread']:.2f} m treads", head, "-" * len(head)]
+    for r in report["per_command"]:
+        c = r["command"]
+        lines.append(f"{c[0]:5.2f} {c[1]:5.2f} {c[2]:5.2f} | {r['episodes']:8d} "
+                     f"{r['success_rate']:8.1%} {r['fall_rate']:6.1%} {r['climbed_m']:9.2f}")
+    return "\n".join(lines)
