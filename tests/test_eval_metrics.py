@@ -1,7 +1,6 @@
 """Evaluation metrics worked by hand: the report of hand-built per-episode sums, and a
 forced fall at a known step through the vmapped evaluation."""
 
-
 import jax
 import jax.numpy as jnp
 import numpy as np
