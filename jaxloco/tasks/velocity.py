@@ -19,6 +19,7 @@ from flax import struct
 from mujoco import mjx
 
 from jaxloco import math as jmath
+from jaxloco import precision
 from jaxloco.sim import terrain as T
 from jaxloco.sim.env import RobotEnv, SimConfig, SimInfo
 from jaxloco.tasks import curriculum
@@ -258,8 +259,9 @@ class VelocityTask(RobotEnv):
         controller and resampling are off), its observation rebuilt to match (evaluation)."""
         info = state.info["task"].replace(command=jnp.asarray(command, jnp.float32))
         data, sim = state.pipeline_state, state.info["sim"]
-        obs = self._observe(data, self._quantities(data), info, sim, sim.last_action,
-                            noise_key=None)
+        with precision.scope(self.config.physics.matmul_precision):
+            obs = self._observe(data, self._quantities(data), info, sim, sim.last_action,
+                                noise_key=None)
         return state.replace(obs=obs, info={**state.info, "task": info})
 
     # ----------------------------------------------------------------- commands
