@@ -26,6 +26,7 @@ from jax.sharding import PartitionSpec as P
 
 from jaxloco.learning import networks as nn
 from jaxloco import precision
+from jaxloco.config import FieldError
 from jaxloco.learning.autoreset import autoreset
 from jaxloco.learning.normalizer import Normalizer
 from jaxloco.learning import losses
@@ -74,6 +75,37 @@ class PPOConfig:
     desynchronize: bool = True
     """Start the envs at random points of their first episode (if the env can), so that
     they do not all time out in the same step (rsl_rl: init_at_random_ep_len)."""
+
+    def validate(self) -> None:
+        """Ranges, choices and divisibility, checked where the config is parsed."""
+        for name in ("num_envs", "unroll_length", "num_iterations", "iterations_per_call",
+                     "num_epochs", "num_minibatches"):
+            if getattr(self, name) < 1:
+                raise FieldError(name, getattr(self, name), "an integer >= 1")
+        if self.num_iterations % self.iterations_per_call:
+            raise FieldError("num_iterations", self.num_iterations,
+                             f"a multiple of iterations_per_call = {self.iterations_per_call}")
+        batch = self.num_envs * self.unroll_length
+        if batch % self.num_minibatches:
+            raise FieldError("num_minibatches", self.num_minibatches,
+                             f"a divisor of num_envs * unroll_length = {batch}")
+        if self.schedule not in ("adaptive", "fixed"):
+            raise FieldError("schedule", self.schedule, "'adaptive' or 'fixed'")
+        for name in ("learning_rate", "desired_kl", "clip", "max_grad_norm", "init_std"):
+            if getattr(self, name) <= 0:
+                raise FieldError(name, getattr(self, name), "a number > 0")
+        for name in ("gamma", "gae_lambda"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise FieldError(name, getattr(self, name), "a number in [0, 1]")
+        for name in ("entropy_coef", "value_coef", "reset_capacity"):
+            if getattr(self, name) < 0:
+                raise FieldError(name, getattr(self, name), "a number >= 0")
+        for name in ("actor_hidden", "critic_hidden"):
+            if any(width < 1 for width in getattr(self, name)):
+                raise FieldError(name, getattr(self, name), "layer widths >= 1")
+        if self.matmul_precision not in precision.NAMES:
+            raise FieldError("matmul_precision", self.matmul_precision,
+                             f"one of {', '.join(repr(n) for n in precision.NAMES)}")
 
 
 @struct.dataclass
@@ -139,8 +171,9 @@ class Trainer:
     train_step: Callable[[TrainState], tuple[TrainState, dict[str, jax.Array]]]
     iteration: Callable[[TrainState], tuple[TrainState, dict[str, jax.Array]]]
     train: Callable[[jax.Array], tuple[TrainState, dict[str, jax.Array]]]
-    rebuild: Callable[[TrainState], TrainState]
-    """A TrainState from a ``lean`` one: fresh envs that keep their curriculum state."""
+    start_envs: Callable[[State, jax.Array], tuple[State, EpisodeStats]]
+    """(reset env_state, [num_envs] phase keys) -> (env_state, episode): fresh envs as
+    ``init`` starts them (desynchronised, empty episode sums), for a rebuilt state."""
     rollout: Callable[..., Any]
     """(state, rng) -> (env_state, episode, finished, trajectory, step metrics): the unroll
     with auto-reset, un-jitted (one device). The two halves of ``iteration``, for profiling."""
@@ -151,14 +184,8 @@ class Trainer:
     """Envs per auto-reset block on each device (ppo.reset_capacity, or its default)."""
     mesh: Mesh | None = None
 
-    def lean(self, state: TrainState) -> TrainState:
-        """The state without the envs' physics: the learner (networks, optimiser,
-        normalisers, rng, iteration) and each env's curriculum state (terrain level and
-        type, command range) where the env has one. Megabytes instead of the ~100 kB per env
-        of a full MJX state; ``rebuild`` turns it back into a TrainState."""
-        curriculum = getattr(self.env, "curriculum_state", None)
-        envs = jax.vmap(curriculum)(state.env_state) if curriculum else {}
-        return state.replace(env_state=envs, episode={})
+    shardings: TrainState | None = None
+    """NamedShardings of a TrainState over the mesh (None without one)."""
 
     def place(self, state: TrainState) -> TrainState:
         """Lay a global TrainState out over the mesh (identity without one).
@@ -395,15 +422,6 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
                         lr=lr, iteration=ts.iteration + 1)
         return ts, metrics
 
-    def rebuild(lean: TrainState) -> TrainState:
-        keys = jax.random.split(jax.random.fold_in(lean.rng, lean.iteration), 2 * cfg.num_envs)
-        if hasattr(env, "reset_with_curriculum"):
-            env_state = jax.vmap(env.reset_with_curriculum)(keys[:cfg.num_envs], lean.env_state)
-        else:
-            env_state = v_reset(keys[:cfg.num_envs])
-        env_state, episode = start_envs(env_state, keys[cfg.num_envs:])
-        return lean.replace(env_state=env_state, episode=episode)
-
     def many(ts: TrainState) -> tuple[TrainState, dict[str, jax.Array]]:
         return jax.lax.scan(lambda s, _: iteration(s), ts, None, length=cfg.iterations_per_call)
 
@@ -414,7 +432,7 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
     if mesh is None:
         return Trainer(config=cfg, env=env, init=init, iteration=iteration,
                        train_step=jax.jit(many, donate_argnums=0), train=train,
-                       rebuild=jax.jit(rebuild), rollout=rollout, update=update,
+                       start_envs=start_envs, rollout=rollout, update=update,
                        reset_capacity=capacity)
     specs = state_specs(jax.eval_shape(init, jax.random.PRNGKey(0)))
     sharded = jax.shard_map(many, mesh=mesh, in_specs=(specs,), out_specs=(specs, P()),
@@ -425,8 +443,9 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
     step = jax.jit(sharded, in_shardings=(shardings,),
                    out_shardings=(shardings, NamedSharding(mesh, P())), donate_argnums=0)
     return Trainer(config=cfg, env=env, init=init, iteration=iteration, train_step=step,
-                   train=train, rebuild=jax.jit(rebuild, out_shardings=shardings),
-                   rollout=rollout, update=update, reset_capacity=capacity, mesh=mesh)
+                   train=train, start_envs=start_envs,
+                   rollout=rollout, update=update, reset_capacity=capacity, mesh=mesh,
+                   shardings=shardings)
 
 
 def state_specs(state: TrainState) -> TrainState:
