@@ -1,5 +1,7 @@
 # Two commands on a fresh machine: `make train` and `make test`. Each creates the local venv
-# and installs jaxloco into it the first time (skipped once done), then runs.
+# and installs jaxloco into it the first time (skipped once done), then runs. The venv is
+# never activated: `make train ARGS="--resume runs/..."`, `make eval POLICY=...` or
+# `.venv/bin/python train.py ...` run in it.
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
@@ -20,9 +22,11 @@ train: $(VENV)/.installed
 test: $(VENV)/.installed
 	$(PY) -m pytest -q -p no:warnings tests
 
+# make eval POLICY=runs/h1_flat-.../policy.npz (or the run directory): the task is the one
+# the policy names, so a run of any task evaluates without ENV.
 POLICY ?= policies/$(ENV).npz
 eval: $(VENV)/.installed
-	$(PY) eval.py --env $(ENV) --policy $(POLICY) $(ARGS)
+	$(PY) eval.py --policy $(POLICY) $(ARGS)
 
 bench: $(VENV)/.installed
 	$(PY) bench/throughput.py --env $(ENV) $(ARGS)

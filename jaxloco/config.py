@@ -191,4 +191,4 @@ def _build(cls: type, data: dict[str, Any]) -> Any:
 
 
 def dumps(cfg: Any) -> str:
-    return json.dumps(to_dict(cfg), indent=2, sort_keys=True)
+    return json.dumps(to_dict(cfg), indent=2)  # in the tree's order, as config.json

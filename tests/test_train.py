@@ -55,9 +55,9 @@ def test_run_writes_everything(straight_run):
 
 
 def test_episode_statistics_only_where_episodes_ended():
-    from jaxloco.running.experiment import _host_metrics
+    from jaxloco.running.metrics import host_metrics
 
-    rows = _host_metrics({"episode/count": np.array([0.0, 3.0]),
+    rows = host_metrics({"episode/count": np.array([0.0, 3.0]),
                           "episode/return": np.array([0.0, 5.0]),
                           "train/kl": np.array([0.1, 0.2])})
     assert rows == [{"episode/count": 0.0, "train/kl": 0.1},
@@ -81,15 +81,107 @@ def test_resume_continues_exactly(straight_run, tmp_path):
     for (wa, ba), (wb, bb) in zip(pa.weights, pb.weights):
         np.testing.assert_array_equal(wa, wb)
         np.testing.assert_array_equal(ba, bb)
+    # what the resume changed is in config.json; summary.json covers both parts
+    resumes = json.loads((half / "config.json").read_text())["resumes"]
+    assert [(r["iteration"], r["changed"]) for r in resumes] == [
+        (2, {"ppo.num_iterations": [2, 4]})]
+    summary = json.loads((half / "summary.json").read_text())
+    assert summary["resumed_at"] == [2]
+    assert summary["train_s"] == pytest.approx(b[1]["wall_s"] + summary["this_part"]["train_s"])
+    # TensorBoard hides the first part's events after the checkpoint (purge_step)
+    starts = [e.step for e in _tb_events(half) if e.HasField("session_log")]
+    assert starts == [2 * 8 * 4 + 1]
+
+
+def _tb_events(run_dir):
+    """The events of a run's TensorBoard files (TFRecord: length, crc, event, crc)."""
+    import struct
+
+    from tensorboardX.proto.event_pb2 import Event
+
+    events = []
+    for path in sorted((run_dir / "tb").iterdir()):
+        data = path.read_bytes()
+        at = 0
+        while at < len(data):
+            (length,) = struct.unpack("<Q", data[at:at + 8])
+            events.append(Event.FromString(data[at + 12:at + 12 + length]))
+            at += 16 + length
+    return events
+
+
+def test_milestones_need_enough_episodes():
+    from jaxloco.running.summary import Milestones
+
+    milestones = Milestones(num_envs=8)  # at least 10 episodes (1% of 8 envs is fewer)
+    two_timeouts = {"episode/count": 2.0, "episode/fall_rate": 0.0, "rollout/lin_vel_error": 0.5}
+    milestones.update(two_timeouts, wall=1.0, env_steps=32, iteration=1)
+    assert milestones.reached == {}
+    enough = {"episode/count": 12.0, "episode/fall_rate": 0.0, "rollout/lin_vel_error": 0.1}
+    milestones.update(enough, wall=2.0, env_steps=64, iteration=2)
+    assert milestones.reached == {
+        "fall_rate<=0.02": 2.0, "fall_rate<=0.02:env_steps": 64,
+        "fall_rate<=0.02:iteration": 2, "fall_rate<=0.02:episodes": 12.0,
+        "lin_vel_error<0.2": 2.0, "lin_vel_error<0.2:env_steps": 64,
+        "lin_vel_error<0.2:iteration": 2, "lin_vel_error<0.2:episodes": 12.0}
+    assert Milestones(num_envs=8192).min_episodes == 82  # 1% of the envs
+    # a resumed run starts from the milestones of the rows it keeps
+    rows = [{"iteration": 1, "env_steps": 32, "wall_s": 1.5, **enough}]
+    assert Milestones(8, rows).reached["fall_rate<=0.02"] == 1.5
+
+
+def test_nan_stop_says_what_is_kept(tmp_path):
+    from jaxloco.running import loop
+    from jaxloco.running.metrics import Logger
+    from jaxloco.running.summary import Milestones
+
+    def diverging(state):  # one call: iteration 1 fine, iteration 2 non-finite
+        return state, {"train/kl": np.array([0.1, np.nan])}
+
+    def train(latest):
+        logger = Logger(tmp_path, 4, 32, quiet=True)
+        try:
+            loop.train(diverging, None, 0, total=4, per_call=2, steps_per_iteration=32,
+                       checkpoint_every=2, limit_s=0, logger=logger, milestones=Milestones(8),
+                       wall_offset=0.0, save=lambda done, state: saved.append(done),
+                       latest_checkpoint=lambda: latest,
+                       checkpoint_dir=tmp_path / "checkpoints")
+        finally:
+            logger.close()
+
+    saved = []
+    with pytest.raises(loop.TrainingDiverged, match=r"at iteration 2: \['train/kl'\]; no "
+                       r"checkpoint was written before it .* nothing to resume"):
+        train(None)
+    with pytest.raises(loop.TrainingDiverged,
+                       match=r"the last good checkpoint \(iteration 6\) is kept in"):
+        train(6)
+    assert saved == []
+    assert [r["iteration"] for r in _rows(tmp_path)] == [1, 1]  # the good row, each time
 
 
 def test_resume_rejects_a_mismatched_checkpoint(straight_run, tmp_path):
+    """Checkpoints of another network size (a config.json edited by hand) are refused with
+    the leaf that differs, and the run directory is left as it was."""
     run_dir, _ = straight_run
     other = tmp_path / "other"
     shutil.copytree(run_dir, other)
-    config = tiny_config("ppo.actor_hidden=(16,16)")
-    with pytest.raises(CheckpointError, match="does not match"):
+    config = tiny_config("ppo.actor_hidden=(16,16)", "ppo.num_iterations=6")
+    data = json.loads((other / "config.json").read_text())
+    data["ppo"]["actor_hidden"] = [16, 16]
+    (other / "config.json").write_text(json.dumps(data))
+    before = _snapshot(other)
+    with pytest.raises(CheckpointError, match=r"can be resumed: checkpoints 4, 2 each does not match "
+                       r".*: leaf \.params\['actor'\]\[0\]\['b'\] is float32\[32\] in the "
+                       r"checkpoint, float32\[16\]"):
         experiment.run(config, other, resume=True, quiet=True)
+    assert _snapshot(other) == before
+
+
+def _snapshot(path):
+    """Every file under ``path`` with its bytes: to show that nothing was written."""
+    return {str(f.relative_to(path)): f.read_bytes() for f in sorted(path.rglob("*"))
+            if f.is_file()}
 
 
 def test_exported_policy_matches_jax(straight_run):
@@ -141,23 +233,23 @@ def _size(path):
 
 
 def test_lean_checkpoint_keeps_learner_and_curriculum(tmp_path, straight_run):
-    from jaxloco.running.checkpoint import Checkpointer
+    from jaxloco.running.checkpoint import Checkpointer, lean_state, rebuild_state
     from jaxloco.learning.ppo import make_train
 
     config = tiny_config("run.checkpoint_envs=false")
     trainer = make_train(config.ppo, experiment.build_env(config))
     state = jax.jit(trainer.init)(jax.random.PRNGKey(3))
-    loco = state.env_state.info["loco"]
-    widened = loco.replace(command_range_x=loco.command_range_x.at[0].set(jnp.array([-0.5, 1.5])))
+    task = state.env_state.info["task"]
+    widened = task.replace(command_range_x=task.command_range_x.at[0].set(jnp.array([-0.5, 1.5])))
     state = state.replace(env_state=state.env_state.replace(
-        info={**state.env_state.info, "loco": widened}))
+        info={**state.env_state.info, "task": widened}))
     ckpt = Checkpointer(tmp_path / "lean")
-    ckpt.save(7, trainer.lean(state))
-    back = trainer.rebuild(ckpt.restore(trainer.lean(state)))
+    ckpt.save(7, lean_state(trainer.env, state))
+    back = rebuild_state(trainer, ckpt.restore(lean_state(trainer.env, state)))
     ckpt.close()
     for a, b in zip(jax.tree.leaves(state.params), jax.tree.leaves(back.params)):
         np.testing.assert_array_equal(a, b)
-    np.testing.assert_array_equal(back.env_state.info["loco"].command_range_x,
+    np.testing.assert_array_equal(back.env_state.info["task"].command_range_x,
                                   widened.command_range_x)
     # fresh episodes: new initial states, zeroed episode sums
     assert not np.allclose(back.env_state.pipeline_state.qpos, state.env_state.pipeline_state.qpos)

@@ -95,8 +95,11 @@ class Checkpointer:
             saved = self.manager.restore(step, args=ocp.args.StandardRestore(abstract))
         except Exception as err:
             return None, f"is corrupt: {_first_line(err)}"
+        # Orbax hands back arrays on an equivalent sharding of another type, which would
+        # lower the training step to another program (a compile, and a cache miss).
         flat, treedef = jax.tree_util.tree_flatten_with_path(target)
-        leaves = [saved.get(jax.tree_util.keystr(path), leaf) for path, leaf in flat]
+        leaves = [jax.device_put(saved[key], leaf.sharding)
+                  if (key := jax.tree_util.keystr(path)) in saved else leaf for path, leaf in flat]
         return jax.tree_util.tree_unflatten(treedef, leaves), None
 
     def restore(self, target: Any, step: int | None = None) -> Any:

@@ -1,26 +1,32 @@
-"""A training run: config tree, run directory, logging, checkpoints and export.
+"""A training run: its config tree, and ``run``, the sequence of a run's steps.
 
-``train.py`` is a thin shell over ``run``; tests call ``run`` directly with tiny configs.
+Each step is its own part of ``jaxloco.running``: the run directory and its lock
+(``rundir``), the resume that falls back to the newest good checkpoint and records what it
+changed (``resume``, ``checkpoint``), the metrics log (``metrics``), milestones and the
+summary (``summary``) and the loop with its NaN guard (``loop``). ``train.py`` is a thin
+shell over ``run``; tests call ``run`` directly with tiny configs.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
-import math
-import sys
 import time
 from pathlib import Path
 from typing import Any, Callable
 
 import jax
-import numpy as np
 
 from jaxloco import config as cfglib
-from jaxloco.running.checkpoint import Checkpointer
+from jaxloco.config import FieldError
 from jaxloco.deployment.export import export_policy
-from jaxloco.locomotion import EnvConfig
 from jaxloco.learning.ppo import PPOConfig, make_train
+from jaxloco.running import loop, rundir
+from jaxloco.running import resume as resuming
+from jaxloco.running.checkpoint import CheckpointError, Checkpointer, lean_state, saved_steps
+from jaxloco.running.loop import TrainingDiverged  # noqa: F401  (train.py catches it here)
+from jaxloco.running.metrics import Logger, cut_log, to_host
+from jaxloco.running.summary import Milestones, summarize, write_summary
+from jaxloco.tasks import get_task
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,11 +47,22 @@ class RunConfig:
     range); a resume starts fresh episodes on those levels. Megabytes instead of about a
     gigabyte at 8192 envs."""
 
+    def validate(self) -> None:
+        """Ranges, checked where the config is parsed."""
+        for name in ("checkpoint_every", "keep_checkpoints"):
+            if getattr(self, name) < 1:
+                raise FieldError(name, getattr(self, name), "an integer >= 1")
+        if self.max_minutes < 0:
+            raise FieldError("max_minutes", self.max_minutes, "a number >= 0 (0: no limit)")
+        if self.devices < 0:
+            raise FieldError("devices", self.devices, "an integer >= 0 (0: every device)")
+
 
 @dataclasses.dataclass(frozen=True)
 class ExperimentConfig:
     env_name: str = "h1_flat"
-    env: EnvConfig = EnvConfig()
+    env: Any = None
+    """The task's env config, an instance of its own config class (``default_config``)."""
     ppo: PPOConfig = PPOConfig()
     run: RunConfig = RunConfig()
 
@@ -75,222 +92,150 @@ def enable_compilation_cache(path: str | None = None) -> str | None:
     return path
 
 
-class TrainingDiverged(RuntimeError):
-    """NaN or inf in the training metrics; the last good checkpoint is kept."""
-
-
 def build_env(config: ExperimentConfig):
-    import envs
-
-    task = envs.get_task(config.env_name)
-    return task.make(config.env)
+    """The env of a run's config (its task from the registry)."""
+    return get_task(config.env_name).make(config.env)
 
 
 def default_config(env_name: str) -> ExperimentConfig:
-    import envs
-
-    task = envs.get_task(env_name)
-    return task.experiment_config()
-
-
-def _write_json(path: Path, data: Any) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True))
-    tmp.replace(path)
+    """A task's full GPU settings: its env config and its PPO fields."""
+    task = get_task(env_name)
+    return ExperimentConfig(env_name=env_name, env=task.config(),
+                            ppo=dataclasses.replace(PPOConfig(), **task.ppo))
 
 
-def load_config(run_dir: Path) -> ExperimentConfig:
-    path = run_dir / "config.json"
-    if not path.is_file():
-        raise cfglib.ConfigError(f"{run_dir} is not a run directory: no config.json")
-    return cfglib.from_dict(ExperimentConfig, json.loads(path.read_text()))
+def load_config(run_dir: str | Path) -> ExperimentConfig:
+    """The config a run directory trains with now (its resumes applied), validated."""
+    data, _ = resuming.read_config(Path(run_dir))
+    return config_from_dict(data)
 
 
-class _Logger:
-    """JSONL + TensorBoard + a one-line progress bar with env steps/s and ETA."""
-
-    def __init__(self, run_dir: Path, total_iterations: int, steps_per_iteration: int,
-                 quiet: bool = False):
-        self.jsonl = open(run_dir / "metrics.jsonl", "a")
-        try:
-            from tensorboardX import SummaryWriter
-            self.tb = SummaryWriter(str(run_dir / "tb"))
-        except ImportError:  # logging to TensorBoard is optional
-            self.tb = None
-        self.total, self.per_iter, self.quiet = total_iterations, steps_per_iteration, quiet
-        self.start = time.time()
-        self.start_iter: int | None = None
-
-    def log(self, iteration: int, metrics: dict[str, float], wall: float) -> None:
-        if self.start_iter is None:
-            self.start_iter = iteration - 1
-        row = {"iteration": iteration, "env_steps": iteration * self.per_iter,
-               "wall_s": wall, **metrics}
-        self.jsonl.write(json.dumps(row) + "\n")
-        if self.tb is not None:
-            for k, v in metrics.items():
-                self.tb.add_scalar(k, v, iteration * self.per_iter)
-
-    def progress(self, iteration: int, metrics: dict[str, float], sps: float) -> None:
-        self.jsonl.flush()  # once per call: a killed run keeps its log up to the last call
-        if self.quiet:
-            return
-        done = iteration / self.total
-        bar = "#" * int(30 * done) + "-" * (30 - int(30 * done))
-        left = (self.total - iteration) * self.per_iter / max(sps, 1e-9)
-        msg = (f"\r[{bar}] {iteration}/{self.total} it | {sps:,.0f} env steps/s | "
-               f"ETA {left / 60:5.1f} min | return {metrics.get('episode/return', 0):7.2f} | "
-               f"len {metrics.get('episode/length_s', 0):5.1f}s | "
-               f"falls {metrics.get('episode/fall_rate', 0):.2f} | "
-               f"vel err {metrics.get('rollout/lin_vel_error', 0):.2f}"
-               + (f" | level {metrics['rollout/terrain_level']:.2f}"
-                  if "rollout/terrain_level" in metrics else ""))
-        sys.stdout.write(msg)
-        sys.stdout.flush()
-
-    def close(self) -> None:
-        if not self.quiet:
-            sys.stdout.write("\n")
-        self.jsonl.close()
-        if self.tb is not None:
-            self.tb.close()
+def config_from_dict(data: dict[str, Any]) -> ExperimentConfig:
+    """``cfglib.to_dict`` output back as an ExperimentConfig, its env part rebuilt with its
+    task's own config class (so a task with fields of its own round-trips), validated."""
+    config = cfglib.from_dict(ExperimentConfig, data)
+    try:
+        env_class = get_task(config.env_name).config_class
+    except KeyError as err:
+        raise cfglib.ConfigError(err.args[0]) from None
+    return dataclasses.replace(config, env=cfglib.from_dict(env_class, data.get("env") or {},
+                                                            "env"))
 
 
-def to_host(x: jax.Array) -> np.ndarray:
-    """Numpy copy of a replicated array, also when the mesh spans several processes."""
-    if isinstance(x, jax.Array) and not x.is_fully_addressable:
-        return np.asarray(x.addressable_data(0))
-    return np.asarray(x)
+def device_mesh(config: ExperimentConfig):
+    """The data-parallel mesh of ``run.devices`` (None for one device), after checking that
+    the batch splits evenly over it."""
+    if config.run.devices == 1:
+        return None
+    from jaxloco.learning.parallel import data_mesh
+
+    available = len(jax.devices())
+    n = config.run.devices or available
+    if n > available:
+        raise FieldError("run.devices", n, f"at most the {available} devices JAX sees")
+    ppo = config.ppo
+    if ppo.num_envs % n:
+        raise FieldError("ppo.num_envs", ppo.num_envs, f"a multiple of run.devices = {n}")
+    batch = ppo.num_envs // n * ppo.unroll_length
+    if batch % ppo.num_minibatches:
+        raise FieldError("ppo.num_minibatches", ppo.num_minibatches,
+                         f"a divisor of the batch of one of {n} devices, {batch}")
+    return data_mesh(n)
 
 
-def _host_metrics(metrics: dict[str, jax.Array]) -> list[dict[str, float]]:
-    """Stacked [K] metrics of one call -> K rows of floats."""
-    arrays = {k: to_host(v) for k, v in metrics.items()}
-    k = len(next(iter(arrays.values())))
-    rows = [{name: float(a[i]) for name, a in arrays.items()} for i in range(k)]
-    for row in rows:
-        if row.get("episode/count", 1) == 0:  # no episode ended: no episode statistics
-            for name in [n for n in row if n.startswith("episode/") and n != "episode/count"]:
-                del row[name]
-    return rows
+def export(run_dir: Path, state: Any, env: Any, config: ExperimentConfig,
+           steps_per_iteration: int) -> Path:
+    """``run_dir/policy.npz`` of a state (done at every checkpoint, so that a killed run
+    still leaves the policy of its last checkpoint)."""
+    params, norm = jax.tree.map(to_host, (state.params, state.policy_norm))
+    done = int(to_host(state.iteration))
+    return export_policy(run_dir / "policy.npz", params, norm, env, config.env_name,
+                         config.ppo.normalize_observations,
+                         extra={"iteration": done, "env_steps": done * steps_per_iteration})
 
 
-MILESTONES = {
-    "fall_rate<=0.02": lambda r: r.get("episode/count", 0) > 0 and r["episode/fall_rate"] <= 0.02,
-    "lin_vel_error<0.2": lambda r: r.get("rollout/lin_vel_error", 1e9) < 0.2,
-}
-
-
-def _milestones(reached: dict[str, float], row: dict[str, float], wall: float,
-                env_steps: int) -> None:
-    """Record the first wall-clock (s) and env step at which each milestone holds."""
-    for name, test in MILESTONES.items():
-        if name not in reached and test(row):
-            reached[name] = wall
-            reached[name + ":env_steps"] = env_steps
-
-
-def run(config: ExperimentConfig, run_dir: Path, resume: bool = False, quiet: bool = False,
+def run(config: ExperimentConfig, run_dir: str | Path | None = None, resume: bool = False,
+        overwrite: bool = False, quiet: bool = False,
         on_call: Callable[[int, dict[str, float]], None] | None = None) -> dict[str, Any]:
-    """Train (or resume) a run in ``run_dir``; returns a summary dict.
+    """Train (or resume) a run in ``run_dir``; returns the summary (also in summary.json).
 
-    Each call of the jitted step runs ``ppo.iterations_per_call`` iterations. Checkpoints
-    hold the full TrainState (networks, optimiser, normalisers, envs, rng, iteration), so a
-    resumed run on the same device continues exactly as if it had not stopped; with
+    run_dir None: a new ``runs/ENV-TIME``. A fresh run needs an empty directory
+    (``overwrite`` empties it); a resume continues from the newest checkpoint that restores
+    and verifies and may change only ``resume.RESUMABLE`` fields. Every refusal (ConfigError,
+    RunDirError, CheckpointError) comes before anything is written. Checkpoints hold the
+    full TrainState, so a resumed run continues exactly as if it had not stopped; with
     ``run.checkpoint_envs=false`` they hold the learner and the curricula only, and a resume
     starts fresh episodes.
     """
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    env = build_env(config)
-    mesh = None
-    if config.run.devices != 1:
-        from jaxloco.learning.parallel import data_mesh
-
-        mesh = data_mesh(config.run.devices or None)
-    trainer = make_train(config.ppo, env, mesh)
-    ckpt = Checkpointer(run_dir, keep=config.run.keep_checkpoints)
-    compile_start = time.time()
-    init = jax.jit(trainer.init)
-    state = trainer.place(init(jax.random.PRNGKey(config.run.seed)))
-    lean = not config.run.checkpoint_envs
+    cfglib.validate(config)
     if resume:
-        if lean:
-            state = trainer.rebuild(ckpt.restore(trainer.lean(state)))
-        else:
-            state = ckpt.restore(state)
-        print(f"resumed {run_dir} at iteration {int(to_host(state.iteration))}")
-    else:
-        _write_json(run_dir / "config.json", cfglib.to_dict(config))
-    total = config.ppo.num_iterations
-    per_call = config.ppo.iterations_per_call
-    if total % per_call:
-        raise cfglib.ConfigError(f"ppo.num_iterations ({total}) must be a multiple of "
-                                 f"ppo.iterations_per_call ({per_call})")
-    logger = _Logger(run_dir, total, trainer.steps_per_iteration, quiet)
-    iteration = int(to_host(state.iteration))
-    compiled = trainer.train_step.lower(state).compile()
-    compile_s = time.time() - compile_start
-    wall_offset = 0.0
-    if resume and (run_dir / "metrics.jsonl").is_file():
-        rows = [json.loads(l) for l in (run_dir / "metrics.jsonl").read_text().splitlines() if l]
-        rows = [r for r in rows if r["iteration"] <= iteration]
-        wall_offset = rows[-1]["wall_s"] if rows else 0.0
-        (run_dir / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
-    start = time.time()
-    last_ckpt = iteration
-    sps = 0.0
-    last_row: dict[str, float] = {}
-    milestones: dict[str, float] = {}
-    limit_s = config.run.max_minutes * 60
+        if run_dir is None:
+            raise cfglib.ConfigError("a resume needs the run directory to continue")
+        run_dir = Path(run_dir)
+        _, resumes = resuming.read_config(run_dir)
+        steps = saved_steps(run_dir)
+        if not steps:
+            raise CheckpointError(f"{run_dir} has no checkpoint to resume from; start it again "
+                                  "without --resume (with --overwrite to replace it)")
+        changed = resuming.check_changes(load_config(run_dir), config, steps[0])
+    env = build_env(config)
+    trainer = make_train(config.ppo, env, device_mesh(config))
+    run_dir = Path(run_dir) if run_dir is not None else rundir.new_run_dir(config.env_name)
+    with rundir.claim(run_dir, fresh=not resume, overwrite=overwrite):
+        history = (resumes, changed) if resume else None
+        return _train(config, run_dir, env, trainer, history, quiet, on_call)
 
-    def export() -> Path:
-        host = jax.tree.map(to_host, (state.params, state.policy_norm))
-        done = int(to_host(state.iteration))
-        return export_policy(run_dir / "policy.npz", host[0], host[1], env, config.env_name,
-                             config.ppo.normalize_observations,
-                             extra={"iteration": done,
-                                    "env_steps": done * trainer.steps_per_iteration})
 
+def _train(config: ExperimentConfig, run_dir: Path, env: Any, trainer: Any,
+           history: tuple[list, dict] | None, quiet: bool,
+           on_call: Callable[[int, dict[str, float]], None] | None) -> dict[str, Any]:
+    """``run``'s steps inside the claimed run directory. history: (earlier resumes, this
+    resume's changes) of a resume, None for a fresh run."""
+    lean = not config.run.checkpoint_envs
+    per_iter = trainer.steps_per_iteration
+    ckpt = Checkpointer(run_dir, keep=config.run.keep_checkpoints)
     try:
-        while iteration < total and not (limit_s and time.time() - start > limit_s):
-            t0 = time.time()
-            state, metrics = compiled(state)
-            rows = _host_metrics(metrics)
-            dt = time.time() - t0
-            sps = per_call * trainer.steps_per_iteration / dt
-            for row in rows:
-                iteration += 1
-                bad = [k for k, v in row.items() if not math.isfinite(v)]
-                if bad:
-                    raise TrainingDiverged(
-                        f"non-finite training metrics at iteration {iteration}: {bad[:5]}; the "
-                        f"last good checkpoint (iteration {ckpt.latest_step()}) is kept in "
-                        f"{ckpt.directory}. Try a lower ppo.learning_rate or "
-                        "JAX_DEFAULT_MATMUL_PRECISION=highest.")
-                row["perf/env_steps_per_s"] = sps
-                wall = wall_offset + time.time() - start
-                logger.log(iteration, row, wall)
-                _milestones(milestones, row, wall, iteration * trainer.steps_per_iteration)
-                last_row = {**last_row, **row}  # episode stats: the latest that exist
-            logger.progress(iteration, last_row, sps)
-            if on_call is not None:
-                on_call(iteration, last_row)
-            out_of_time = limit_s and time.time() - start > limit_s
-            if (iteration - last_ckpt >= config.run.checkpoint_every or iteration >= total
-                    or out_of_time):
-                ckpt.save(iteration, trainer.lean(state) if lean else state)
-                last_ckpt = iteration
-                export()  # a killed run still leaves the policy of its last checkpoint
+        compile_start = time.time()
+        state = trainer.place(jax.jit(trainer.init)(jax.random.PRNGKey(config.run.seed)))
+        if trainer.mesh is None:  # committed to its device, as a restored state is: one
+            state = jax.device_put(state, jax.devices()[0])  # program (and cache entry) for both
+        if history is not None:
+            state, iteration, skipped = resuming.restore(ckpt, trainer, state, lean)
+            resumes = resuming.record(run_dir, config, *history, iteration, skipped)
+            rows = cut_log(run_dir, iteration)
+            print(f"resumed {run_dir} at iteration {iteration}")
+        else:
+            iteration, resumes, rows = 0, [], []
+            resuming.write_config(run_dir, config, resumes)
+        compiled = trainer.train_step.lower(state).compile()
+        compile_s = time.time() - compile_start
+        milestones = Milestones(config.ppo.num_envs, rows)
+        wall_offset = resuming.wall_offset(rows)
+
+        def save(done: int, state: Any) -> None:
+            ckpt.save(done, lean_state(env, state) if lean else state)
+            export(run_dir, state, env, config, per_iter)
+
+        logger = Logger(run_dir, config.ppo.num_iterations, per_iter, iteration, quiet)
+        try:
+            out = loop.train(compiled, state, iteration, total=config.ppo.num_iterations,
+                             per_call=config.ppo.iterations_per_call,
+                             steps_per_iteration=per_iter,
+                             checkpoint_every=config.run.checkpoint_every,
+                             limit_s=config.run.max_minutes * 60, logger=logger,
+                             milestones=milestones, wall_offset=wall_offset, save=save,
+                             latest_checkpoint=ckpt.latest_step,
+                             checkpoint_dir=ckpt.directory, on_call=on_call)
+        finally:
+            logger.close()
     finally:
-        logger.close()
         ckpt.close()
-    policy_path = export()
-    summary = {"iterations": iteration, "env_steps": iteration * trainer.steps_per_iteration,
-               "compile_s": compile_s, "train_s": time.time() - start,
-               "env_steps_per_s": sps, "policy": str(policy_path), "milestones": milestones,
-               "final": last_row}
-    _write_json(run_dir / "summary.json", summary)
+    policy = export(run_dir, out.state, env, config, per_iter)
+    summary = {"run_dir": str(run_dir)} | summarize(iterations=out.iteration, steps_per_iteration=per_iter,
+                        wall_offset=wall_offset, train_s=out.train_s, compile_s=compile_s,
+                        sps=out.env_steps_per_s, policy=policy, milestones=milestones,
+                        final=out.last_row, resumes=resumes)
+    write_summary(run_dir, summary)
     try:
         from jaxloco.running.plots import plot_run
         plot_run(run_dir)

@@ -64,8 +64,9 @@ def write_config(run_dir: Path, config: Any, resumes: list[dict[str, Any]]) -> N
     """config.json: the config the run trains with now, and the history of its resumes."""
     path = run_dir / "config.json"
     tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps({**cfglib.to_dict(config), "resumes": resumes}, indent=2,
-                              sort_keys=True))
+    # Keys in the tree's own order: a reward table's order is its order of summation, so a
+    # resumed run that read it back sorted would add its terms up in other float roundings.
+    tmp.write_text(json.dumps({**cfglib.to_dict(config), "resumes": resumes}, indent=2))
     tmp.replace(path)
 
 
