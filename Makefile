@@ -16,8 +16,9 @@ $(VENV)/.installed: pyproject.toml
 	$(PY) -m pip install -q -e '.[test]'
 	touch $@
 
+# --env only when ENV is given (make train ENV=h1_rough): a resume keeps its run's own env.
 train: $(VENV)/.installed
-	$(PY) train.py --env $(ENV) $(ARGS)
+	$(PY) train.py $(if $(filter command line,$(origin ENV)),--env $(ENV)) $(ARGS)
 
 test: $(VENV)/.installed
 	$(PY) -m pytest -q -p no:warnings tests

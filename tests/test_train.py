@@ -171,8 +171,8 @@ def test_resume_rejects_a_mismatched_checkpoint(straight_run, tmp_path):
     data["ppo"]["actor_hidden"] = [16, 16]
     (other / "config.json").write_text(json.dumps(data))
     before = _snapshot(other)
-    with pytest.raises(CheckpointError, match=r"can be resumed: checkpoints 4, 2 each does not match "
-                       r".*: leaf \.params\['actor'\]\[0\]\['b'\] is float32\[32\] in the "
+    with pytest.raises(CheckpointError, match=r"can be resumed: checkpoints 4, 2 each does not "
+                       r"match .*: leaf \.params\['actor'\]\[0\]\['b'\] is float32\[32\] in the "
                        r"checkpoint, float32\[16\]"):
         experiment.run(config, other, resume=True, quiet=True)
     assert _snapshot(other) == before

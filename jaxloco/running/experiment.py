@@ -168,22 +168,26 @@ def run(config: ExperimentConfig, run_dir: str | Path | None = None, resume: boo
     starts fresh episodes.
     """
     cfglib.validate(config)
-    if resume:
-        if run_dir is None:
-            raise cfglib.ConfigError("a resume needs the run directory to continue")
-        run_dir = Path(run_dir)
-        _, resumes = resuming.read_config(run_dir)
-        steps = saved_steps(run_dir)
-        if not steps:
-            raise CheckpointError(f"{run_dir} has no checkpoint to resume from; start it again "
-                                  "without --resume (with --overwrite to replace it)")
-        changed = resuming.check_changes(load_config(run_dir), config, steps[0])
+    history = _check_resume(config, run_dir) if resume else None
     env = build_env(config)
     trainer = make_train(config.ppo, env, device_mesh(config))
     run_dir = Path(run_dir) if run_dir is not None else rundir.new_run_dir(config.env_name)
     with rundir.claim(run_dir, fresh=not resume, overwrite=overwrite):
-        history = (resumes, changed) if resume else None
         return _train(config, run_dir, env, trainer, history, quiet, on_call)
+
+
+def _check_resume(config: ExperimentConfig, run_dir: str | Path | None
+                  ) -> tuple[list, dict]:
+    """(earlier resumes, this resume's changes), read without writing; refuses a directory
+    without a checkpoint and a change that a resume may not make."""
+    if run_dir is None:
+        raise cfglib.ConfigError("a resume needs the run directory to continue")
+    _, resumes = resuming.read_config(Path(run_dir))
+    steps = saved_steps(run_dir)
+    if not steps:
+        raise CheckpointError(f"{run_dir} has no checkpoint to resume from; start it again "
+                              "without --resume (with --overwrite to replace it)")
+    return resumes, resuming.check_changes(load_config(run_dir), config, steps[0])
 
 
 def _train(config: ExperimentConfig, run_dir: Path, env: Any, trainer: Any,
@@ -231,7 +235,7 @@ def _train(config: ExperimentConfig, run_dir: Path, env: Any, trainer: Any,
     finally:
         ckpt.close()
     policy = export(run_dir, out.state, env, config, per_iter)
-    summary = {"run_dir": str(run_dir)} | summarize(iterations=out.iteration, steps_per_iteration=per_iter,
+    summary = summarize(run_dir=run_dir, iterations=out.iteration, steps_per_iteration=per_iter,
                         wall_offset=wall_offset, train_s=out.train_s, compile_s=compile_s,
                         sps=out.env_steps_per_s, policy=policy, milestones=milestones,
                         final=out.last_row, resumes=resumes)

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import sys
-import time
 from pathlib import Path
 
 import jax
@@ -71,7 +70,6 @@ class Logger:
         except ImportError:  # logging to TensorBoard is optional
             self.tb = None
         self.total, self.per_iter, self.quiet = total_iterations, steps_per_iteration, quiet
-        self.start = time.time()
 
     def log(self, iteration: int, metrics: dict[str, float], wall: float) -> None:
         row = {"iteration": iteration, "env_steps": iteration * self.per_iter,

@@ -97,8 +97,8 @@ def verify(step: int, state: Any) -> str | None:
     return None
 
 
-def restore(ckpt: checkpoint.Checkpointer, trainer: Any, state: Any, lean: bool,
-            quiet: bool = False) -> tuple[Any, int, dict[int, str]]:
+def restore(ckpt: checkpoint.Checkpointer, trainer: Any, state: Any, lean: bool
+            ) -> tuple[Any, int, dict[int, str]]:
     """Restore the newest usable checkpoint into ``state``'s layout (a lean checkpoint is
     rebuilt with fresh envs). Returns (state, iteration, {skipped step: reason}); says on
     stderr which checkpoints it skipped and why."""

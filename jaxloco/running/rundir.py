@@ -39,7 +39,6 @@ def new_run_dir(env_name: str, root: str | Path = "runs") -> Path:
             return path
         except FileExistsError:
             continue
-    raise AssertionError("unreachable")
 
 
 def _alive(pid: int) -> bool:
