@@ -13,6 +13,7 @@ and exit code 2, with nothing written.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 from pathlib import Path
@@ -53,12 +54,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.devices is not None:
         args.overrides = [*args.overrides, f"run.devices={args.devices}"]
 
-    import envs  # noqa: F401  (registers the task definitions)
-    from jaxloco import config as cfglib
-    from jaxloco.running import experiment
-    from jaxloco.running.checkpoint import CheckpointError
-    from jaxloco.running.rundir import RunDirError
-    from jaxloco.tasks import get_task
+    # Import-time notes (mujoco.mjx prints some) go to stderr: stdout is the config or summary.
+    with contextlib.redirect_stdout(sys.stderr):
+        import envs  # noqa: F401  (registers the task definitions)
+        from jaxloco import config as cfglib
+        from jaxloco.running import experiment
+        from jaxloco.running.checkpoint import CheckpointError
+        from jaxloco.running.rundir import RunDirError
+        from jaxloco.tasks import get_task
 
     experiment.enable_compilation_cache()
     refusals = (KeyError, cfglib.ConfigError, RunDirError, CheckpointError)

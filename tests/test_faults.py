@@ -308,8 +308,10 @@ def test_resume_without_a_checkpoint_or_a_run(resumable, tmp_path, capsys):
     assert not (tmp_path / "nowhere").exists()
 
 
-def test_print_config_is_json_alone(capsys):
-    assert train.main(["--print-config", *TINY]) == 0
-    captured = capsys.readouterr()
-    assert json.loads(captured.out)["ppo"]["num_envs"] == 8
-    assert "No GPU found" in captured.err  # the preset note goes to stderr
+def test_print_config_is_json_alone():
+    """In a fresh process, so that import-time notes (mujoco.mjx prints some) are seen."""
+    proc = subprocess.run([sys.executable, str(REPO / "train.py"), "--print-config", *TINY],
+                          cwd=REPO, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert json.loads(proc.stdout)["ppo"]["num_envs"] == 8
+    assert "No GPU found" in proc.stderr  # the preset note goes to stderr
