@@ -168,11 +168,14 @@ def run(config: ExperimentConfig, run_dir: str | Path | None = None, resume: boo
     starts fresh episodes.
     """
     cfglib.validate(config)
+    if run_dir is None and jax.process_count() > 1:  # each host would name its own
+        raise cfglib.ConfigError("a multi-host run needs --run-dir, the same on every host")
     history = _check_resume(config, run_dir) if resume else None
     env = build_env(config)
     trainer = make_train(config.ppo, env, device_mesh(config))
     run_dir = Path(run_dir) if run_dir is not None else rundir.new_run_dir(config.env_name)
-    with rundir.claim(run_dir, fresh=not resume, overwrite=overwrite):
+    with rundir.claim(run_dir, fresh=not resume, overwrite=overwrite,
+                      primary=jax.process_index() == 0):
         return _train(config, run_dir, env, trainer, history, quiet, on_call)
 
 

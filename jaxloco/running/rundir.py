@@ -109,11 +109,16 @@ class RunLock:
 
 
 @contextlib.contextmanager
-def claim(run_dir: str | Path, fresh: bool, overwrite: bool = False) -> Iterator[RunLock]:
+def claim(run_dir: str | Path, fresh: bool, overwrite: bool = False,
+          primary: bool = True) -> Iterator[RunLock | None]:
     """Hold ``run_dir`` for one process while the block runs. ``fresh``: the directory must
     be empty (created if missing); ``overwrite`` empties it first. Raises RunDirError, one
-    line naming the holder or the run already there."""
+    line naming the holder or the run already there. ``primary`` False (the other processes
+    of a multi-host run, which share the directory of process 0): no lock, no checks."""
     run_dir = Path(run_dir)
+    if not primary:
+        yield None
+        return
     run_dir.mkdir(parents=True, exist_ok=True)
     lock = RunLock(run_dir)
     try:
