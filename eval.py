@@ -86,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
 
         per = args.episodes or 1
         commands = _commands(args, task)
-        task_config = task.config()
+        task_config = _task_config(task, policy, name)
         seconds = args.seconds or task_config.episode_length_s
         if args.scene == "stairs":
             return _stairs(args, policy, path, name, per, seconds)
@@ -107,13 +107,17 @@ def main(argv: list[str] | None = None) -> int:
                        {"episode_s": seconds, "noise": False, "levels": args.levels,
                         "terrain_types": args.terrain_types, "device": "cpu (native MuJoCo)"},
                        lambda: native_model(policy.meta["robot"], terrain))
-    env_config = ev.eval_env_config(task.config(), noise=args.noise)
+    env_config = ev.eval_env_config(_task_config(task, policy, name), noise=args.noise)
     if args.seconds:
         env_config = dataclasses.replace(env_config, episode_length_s=args.seconds)
     env = task.make(env_config)
     if env.observation_size["state"][0] != policy.weights[0][0].shape[0]:
         print(f"error: {path} expects {policy.weights[0][0].shape[0]} observations, {name} "
               f"gives {env.observation_size['state'][0]}", file=sys.stderr)
+        return 2
+    if (policy.meta["robot"], policy.joint_names) != (env.robot.name, list(env.robot.joint_names)):
+        print(f"error: {path} drives robot {policy.meta['robot']!r}, {name} simulates "
+              f"{env.robot.name!r} (or another joint order)", file=sys.stderr)
         return 2
     gpu = jax.default_backend() == "gpu"
     per = args.episodes or (64 if gpu else 2)
@@ -131,6 +135,21 @@ def main(argv: list[str] | None = None) -> int:
                    {"episode_s": env_config.episode_length_s, "noise": args.noise,
                     "levels": args.levels, "terrain_types": args.terrain_types,
                     "device": jax.devices()[0].device_kind}, lambda: _scene(env))
+
+
+def _task_config(task, policy, name):
+    """The task's default config, on the terrain the policy was trained on (its file records
+    the terrain config; a task evaluated under another name keeps its own)."""
+    import dataclasses
+
+    from jaxloco import config as cfglib
+    from jaxloco.sim.terrain import TerrainConfig
+
+    config = task.config()
+    saved = policy.meta.get("terrain")
+    if saved and policy.meta["env"] == name and getattr(config, "terrain_enabled", False):
+        config = dataclasses.replace(config, terrain=cfglib.from_dict(TerrainConfig, saved))
+    return config
 
 
 def _commands(args, task):

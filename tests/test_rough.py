@@ -243,3 +243,18 @@ def test_native_evaluation_on_the_terrain_grid(rough, rough_policy):
     assert report["overall"]["episode_length_s"] == pytest.approx(0.1)  # none fell in 0.1 s
     with pytest.raises(TileSelectionError, match="need a task with terrain"):
         evaluate_native(rough_policy, np.zeros((1, 3), np.float32), 1, levels=[1])
+
+
+def test_non_finite_state_keeps_the_height_scan_finite(rough, stepped):
+    """A blown-up env on terrain: terminated, and its observation (height scan included),
+    reward and metrics finite, so that nothing non-finite reaches the learner."""
+    _, _, step, _ = rough
+    qvel = stepped.pipeline_state.qvel.at[0, 7].set(jnp.nan)
+    s = step(stepped.replace(pipeline_state=stepped.pipeline_state.replace(qvel=qvel)),
+             jnp.zeros((N, 19)))
+    assert np.asarray(s.info["termination"])[0] == 1.0
+    for key in ("state", "privileged_state"):
+        assert np.all(np.isfinite(s.obs[key])), key
+    assert np.all(np.isfinite(s.reward))
+    for name, value in s.metrics.items():
+        assert np.all(np.isfinite(value)), name

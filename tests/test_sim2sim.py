@@ -138,7 +138,9 @@ def test_exported_facts_are_the_envs_robot(flat_env, policy_file):
     for key in ("kp", "kd", "effort_limit", "default_pose"):
         np.testing.assert_allclose(meta[key], robot.array(key), err_msg=key)
     assert meta["spawn_height"] == pytest.approx(flat_env.spawn_height)
-    assert meta["termination"] == {"min_base_height": 0.55, "max_tilt": 1.0}
+    assert meta["termination"] == {"min_base_height": 0.55, "max_tilt": 1.0,
+                                   "torso_contact": True}
+    assert meta["terrain"] is None
     # the numpy PD law is the env's, on random states and targets (saturating some joints)
     rng = np.random.default_rng(0)
     data = flat_env._data0

@@ -85,6 +85,23 @@ class NativeRobot:
         self.scan = (scan_offsets(tuple(scan["size"]), scan["resolution"])
                      if scan is not None else None)
         self._geomid = np.zeros(1, np.int32)
+        torso = self.model.body(meta.get("torso_body", "")).id if "torso_body" in meta else -1
+        self._torso = torso if meta.get("termination", {}).get("torso_contact") else -1
+        ground = self.model.geom_group == 0
+        self._ground_geoms = set(np.flatnonzero(ground & (self.model.geom_bodyid == 0)).tolist())
+
+    def torso_on_ground(self) -> bool:
+        """Whether a collision shape of the torso body touches the ground (the training
+        termination, when the policy file has it on)."""
+        if self._torso < 0:
+            return False
+        d, body = self.data, self.model.geom_bodyid
+        for c in d.contact[: d.ncon]:
+            pair = (int(c.geom1), int(c.geom2))
+            for mine, other in (pair, pair[::-1]):
+                if body[mine] == self._torso and other in self._ground_geoms and c.dist < 0:
+                    return True
+        return False
 
     def ground(self, xy: np.ndarray) -> np.ndarray:
         """Ground height under [N, 2] world points: a ray straight down onto the scene's
@@ -148,6 +165,7 @@ class NativeRobot:
         """World velocity of the base body's centre of mass (what the rewards and the
         tracking errors read, as Isaac Lab's root_lin_vel_w): v + w x (com - origin)."""
         d = self.data
+        mujoco.mj_kinematics(self.model, d)  # mj_step leaves the poses one substep old
         w = _quat_to_mat(d.qpos[3:7]) @ d.qvel[3:6]
         return d.qvel[0:3] + np.cross(w, d.xipos[self.base] - d.xpos[self.base])
 
@@ -204,7 +222,8 @@ def evaluate_native(policy: NumpyPolicy, commands: np.ndarray, episodes_per_comm
             acc["lin_err"][e] += np.linalg.norm(command[:2] - v_yaw)
             acc["ang_err"][e] += abs(command[2] - (rot @ d.qvel[3:6])[2])
             height = d.qpos[2] - sim.ground(d.qpos[None, :2])[0]
-            if height < min_base_height or -rot[2, 2] > -np.cos(max_tilt):
+            if (height < min_base_height or -rot[2, 2] > -np.cos(max_tilt)
+                    or sim.torso_on_ground()):
                 acc["fell"][e] = 1.0
                 break
         acc["distance"][e] = float(np.linalg.norm(sim.data.qpos[:2] - starts[e]))
@@ -259,7 +278,7 @@ def evaluate_stairs(policy: NumpyPolicy, step_height: float, commands: np.ndarra
                 climbed = max(climbed, ground)
                 rot = _quat_to_mat(d.qpos[3:7])
                 if (not np.all(np.isfinite(d.qpos)) or d.qpos[2] - ground < term["min_base_height"]
-                        or -rot[2, 2] > -np.cos(term["max_tilt"])):
+                        or -rot[2, 2] > -np.cos(term["max_tilt"]) or sim.torso_on_ground()):
                     outcome["falls"] += 1
                     break
                 if d.qpos[0] > top_x:

@@ -20,4 +20,7 @@ def get_robot(name: str):
     """The ``Robot`` of module ``jaxloco.robots.<name>``, with an error listing the known ones."""
     if name not in available():
         raise KeyError(f"unknown robot {name!r}; known robots: {', '.join(available())}")
-    return importlib.import_module(f"jaxloco.robots.{name}").ROBOT
+    robot = importlib.import_module(f"jaxloco.robots.{name}").ROBOT
+    if robot.name != name:  # policy files find their robot by this name
+        raise ValueError(f"jaxloco/robots/{name}.py defines a robot named {robot.name!r}")
+    return robot

@@ -88,10 +88,9 @@ class SimInfo:
     rand: dr.Randomization        # this episode's domain randomisation draws
 
 
-_NO_RANDOMIZATION = dr.RandomizationConfig(
-    friction_enabled=False, added_base_mass_enabled=False, base_com_enabled=False,
-    link_mass_scale_enabled=False, gains_enabled=False, joint_dynamics_enabled=False,
-    joint_offset_enabled=False, action_delay_enabled=False, push_enabled=False)
+_NO_RANDOMIZATION = dr.RandomizationConfig(**{
+    f.name: False for f in dataclasses.fields(dr.RandomizationConfig)
+    if f.name.endswith("_enabled")})
 
 
 def _lowest_point_fn(model: mujoco.MjModel, geoms: np.ndarray):
@@ -239,7 +238,7 @@ class RobotEnv(Env):
         return self.config.ctrl_dt
 
     def reset(self, rng: jax.Array) -> State:
-        """A fresh episode: new initial state, command and randomisation. rng: [2] key."""
+        """A fresh episode: new initial state, randomisation and task state. rng: [2] key."""
         rng, k_cur = jax.random.split(rng)
         return self._reset(rng, self.initial_curriculum(k_cur))
 
@@ -278,10 +277,6 @@ class RobotEnv(Env):
         first = jax.random.randint(rng, (), 0, self.episode_steps).astype(jnp.int32)
         return state.replace(info={**state.info, "sim": sim.replace(step=first,
                                                                      first_step=first)})
-
-    def episode_time(self, sim: SimInfo) -> jax.Array:
-        """Seconds the current episode has run (a desynchronised first one started late)."""
-        return (sim.step - sim.first_step) * self.config.ctrl_dt
 
     def step(self, state: State, action: jax.Array) -> State:
         """One policy step (``n_substeps`` physics steps). action: [A]."""
@@ -350,6 +345,8 @@ class RobotEnv(Env):
         truncated = (sim.step >= self.episode_steps) & ~terminated
         info, obs, reward, metrics = self._task_step(state, data, q, action, sim, terminated,
                                                      k_task)
+        # What a task reads of the raw data (a height scan around qpos) is masked too.
+        obs = jax.tree.map(lambda x: jnp.where(finite, x, jnp.zeros_like(x)), obs)
         done = (terminated | truncated).astype(jnp.float32)
         return state.replace(
             pipeline_state=data, obs=obs, reward=reward, done=done, metrics=metrics,

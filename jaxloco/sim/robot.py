@@ -56,7 +56,7 @@ class Robot:
     joint_names: tuple[str, ...]
     """Actuated joints in policy and actuator order."""
     groups: Mapping[str, tuple[str, ...]]
-    """Named joint groups (rewards, randomisation); "legs" is required."""
+    """Named joint groups, read by reward tables (e.g. ``mask/arms``)."""
     default_pose: tuple[float, ...]
     kp: tuple[float, ...]
     kd: tuple[float, ...]
@@ -122,7 +122,8 @@ class Robot:
         return {"robot": self.name, "joint_names": list(self.joint_names),
                 "default_pose": list(self.default_pose), "action_scale": self.action_scale,
                 "kp": list(self.kp), "kd": list(self.kd),
-                "effort_limit": list(self.effort_limit), "base_body": self.base_body}
+                "effort_limit": list(self.effort_limit), "base_body": self.base_body,
+                "torso_body": self.torso_body}
 
 
 def build_spec(robot: Robot, physics: PhysicsConfig = PhysicsConfig(), *, visual: bool = False,
@@ -158,7 +159,7 @@ def build_spec(robot: Robot, physics: PhysicsConfig = PhysicsConfig(), *, visual
             geom.contype, geom.conaffinity = 0, 1
             geom.friction = [physics.foot_friction, 0.005, 0.0001]
             geom.condim = 3
-        elif geom.type != mujoco.mjtGeom.mjGEOM_MESH:
+        else:  # meshes kept for rendering must not collide either
             geom.contype, geom.conaffinity = 0, 0
     if found != feet:
         raise ValueError(f"robot {robot.name}: foot geoms {sorted(feet - found)} are not in "
@@ -204,7 +205,6 @@ class RobotIds:
     foot_sites: np.ndarray  # [F]
     foot_geoms: tuple[np.ndarray, ...]  # per foot, its contact geom ids
     torso_geoms: np.ndarray  # primitive collision shapes of the torso body
-    floor_geom: int
     soft_lower: np.ndarray  # [J] soft joint limits
     soft_upper: np.ndarray
 
@@ -227,7 +227,6 @@ def robot_ids(robot: Robot, model: mujoco.MjModel) -> RobotIds:
         foot_geoms=tuple(np.array([model.geom(n).id for n in names])
                          for names in robot.foot_geoms),
         torso_geoms=np.array(torso_geoms, dtype=np.int64),
-        floor_geom=model.geom("floor").id,
         soft_lower=mid - half,
         soft_upper=mid + half,
     )

@@ -46,7 +46,8 @@ class Term:
 
     def function(self) -> Callable[..., jnp.ndarray]:
         fn = getattr(sys.modules[__name__], self.fn, None)
-        if fn is None or not callable(fn) or self.fn.startswith("_") or self.fn in _NOT_TERMS:
+        if (not inspect.isfunction(fn) or fn.__module__ != __name__ or self.fn.startswith("_")
+                or self.fn in _NOT_TERMS):
             raise ValueError(f"{self.fn!r} is not a reward function of jaxloco.tasks.rewards")
         return fn
 
@@ -61,7 +62,8 @@ def check_table(table: Mapping[str, Term], quantities: set[str] | None = None) -
     take, a non-finite weight, or (given the task's quantity names) an input it lacks."""
     for name, term in table.items():
         where = f"env.rewards.{name}"
-        if not isinstance(term.weight, (int, float)) or not math.isfinite(term.weight):
+        if (isinstance(term.weight, bool) or not isinstance(term.weight, (int, float))
+                or not math.isfinite(term.weight)):
             raise ValueError(f"{where}.weight = {term.weight!r} is not a finite number")
         try:
             args = inspect.signature(term.function()).parameters
@@ -72,7 +74,7 @@ def check_table(table: Mapping[str, Term], quantities: set[str] | None = None) -
                 raise ValueError(f"{where}: {term.fn} has no argument {key!r} (it takes "
                                  f"{', '.join(args)})")
         for key, value in term.params.items():
-            if not math.isfinite(value):
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ValueError(f"{where}.params.{key} = {value!r} is not a finite number")
         if quantities is not None and term.weight != 0.0:
             missing = [a for a in term.arguments() if a not in quantities]

@@ -1,4 +1,4 @@
-"""Velocity tracking: a task on any legged robot of ``jaxloco/robots/``.
+"""Velocity tracking: a task on any biped of ``jaxloco/robots/``.
 
 ``VelocityTask`` owns the commands (Isaac Lab's UniformVelocityCommand with heading mode),
 the observations (policy, noisy; critic, clean plus privileged), the reward table, the
@@ -167,6 +167,10 @@ class VelocityTask(RobotEnv):
             ("feet_air_time", feet), ("feet_contact_time", feet), ("base_height", 1),
         )
         self.max_init_level = config.curriculum.max_init_level
+        if config.termination.torso_contact and len(self.ids.torso_geoms) == 0:
+            raise ValueError(f"robot {self.robot.name}: {self.robot.torso_body} has no box, "
+                             "capsule or sphere collision shape, so env.termination."
+                             "torso_contact cannot see it touch the ground")
         R.check_table(config.rewards, set(self._signal_names()))
 
     # ----------------------------------------------------------------- curricula
@@ -387,7 +391,10 @@ class VelocityTask(RobotEnv):
             **super().export_meta(),
             "task": "velocity",
             "command": "[v_x, v_y, w_z] in the yaw-aligned base frame (m/s, m/s, rad/s)",
-            "termination": {"min_base_height": term.min_base_height, "max_tilt": term.max_tilt},
+            "termination": {"min_base_height": term.min_base_height, "max_tilt": term.max_tilt,
+                            "torso_contact": term.torso_contact},
+            "terrain": (dataclasses.asdict(self.config.terrain) if self.terrain is not None
+                        else None),
             "height_scan": ({"offset": hs.offset, "clip": hs.clip, "size": list(hs.size),
                              "resolution": hs.resolution,
                              "value": "clip(base_z - ground_z(point) - offset, -clip, clip); "
