@@ -4,8 +4,9 @@
 
 - ``init(rng) -> TrainState``: networks, optimiser, normalisers and a batch of fresh envs;
 - ``train_step(state) -> (state, metrics)``: ``config.iterations_per_call`` iterations in one
-  ``lax.scan`` (jitted, state buffers donated), metrics stacked over those iterations;
-- ``train(rng) -> (state, metrics)``: the pure whole run, so ``jax.vmap(train)`` trains seeds.
+  ``lax.scan`` (jitted, state buffers donated), metrics stacked over those iterations.
+
+The env implements ``jaxloco.learning.protocol.TrainEnv``.
 
 The defaults are rsl_rl's H1 rough PPO settings (REFERENCE.md section 3).
 """
@@ -30,6 +31,7 @@ from jaxloco.config import FieldError
 from jaxloco.learning.autoreset import autoreset
 from jaxloco.learning.normalizer import Normalizer
 from jaxloco.learning import losses
+from jaxloco.learning import protocol
 
 
 @dataclasses.dataclass(frozen=True)
@@ -170,7 +172,6 @@ class Trainer:
     init: Callable[[jax.Array], TrainState]
     train_step: Callable[[TrainState], tuple[TrainState, dict[str, jax.Array]]]
     iteration: Callable[[TrainState], tuple[TrainState, dict[str, jax.Array]]]
-    train: Callable[[jax.Array], tuple[TrainState, dict[str, jax.Array]]]
     start_envs: Callable[[State, jax.Array], tuple[State, EpisodeStats]]
     """(reset env_state, [num_envs] phase keys) -> (env_state, episode): fresh envs as
     ``init`` starts them (desynchronised, empty episode sums), for a rebuilt state."""
@@ -183,7 +184,6 @@ class Trainer:
     reset_capacity: int = 1
     """Envs per auto-reset block on each device (ppo.reset_capacity, or its default)."""
     mesh: Mesh | None = None
-
     shardings: TrainState | None = None
     """NamedShardings of a TrainState over the mesh (None without one)."""
 
@@ -249,11 +249,9 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
         policy_size = critic_size = obs_sizes
     act_size = env.action_size
     optimizer = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.scale_by_adam())
+    protocol.check(env)
     v_reset, v_step = jax.vmap(env.reset), jax.vmap(env.step)
-    if hasattr(env, "reset_from"):
-        v_reset_from = jax.vmap(env.reset_from)
-    else:
-        v_reset_from = lambda old, keys: v_reset(keys)
+    v_reset_from = jax.vmap(env.reset_from)
 
     def pmean(x):
         return jax.lax.pmean(x, axis_name) if axis_name else x
@@ -279,9 +277,9 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
             return nn.mlp_apply(params["critic"], x)[..., 0]
 
     def start_envs(env_state: State, phase_keys: jax.Array) -> tuple[State, EpisodeStats]:
-        """Freshly reset envs, desynchronised (if the env can be), with empty episode sums.
+        """Freshly reset envs, desynchronised (ppo.desynchronize), with empty episode sums.
         phase_keys: [num_envs] keys of the desynchronisation draws."""
-        if cfg.desynchronize and hasattr(env, "desynchronize"):
+        if cfg.desynchronize:
             env_state = jax.vmap(env.desynchronize)(env_state, phase_keys)
         zeros = jnp.zeros(cfg.num_envs)
         episode = EpisodeStats(ret=zeros, length=zeros,
@@ -365,7 +363,21 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
             mu = psum(jnp.sum(adv)) / count
             var = psum(jnp.sum(jnp.square(adv - mu))) / count
             adv = (adv - mu) / (jnp.sqrt(var) + 1e-8)
-        flat = jax.tree.map(lambda x: x.reshape((batch,) + x.shape[2:]), (traj, adv, ret))
+        # Minibatches of the global batch, the same on any number of devices: every device
+        # gathers the [T, num_envs] batch (envs in global order), draws the same permutation
+        # of its T * num_envs rows (same key) and takes its own share, positions
+        # d * share .. (d + 1) * share, of each global minibatch; the pmean of the shares'
+        # gradients is then the global minibatch's gradient, up to summation order. (A
+        # device permuting only its local rows would form other minibatches than one
+        # device does.) The price: each device holds a copy of the global batch.
+        def gather(x):  # [T, n_envs, ...] -> [T, num_envs, ...]
+            return jax.lax.all_gather(x, axis_name, axis=1, tiled=True) if axis_name else x
+
+        global_batch = cfg.num_envs * cfg.unroll_length
+        share = batch // cfg.num_minibatches  # rows of each minibatch on each device
+        device = jax.lax.axis_index(axis_name) if axis_name else 0
+        flat = jax.tree.map(lambda x: gather(x).reshape((global_batch,) + x.shape[2:]),
+                            (traj, adv, ret))
         old_log_std = ts.params["log_std"]
         grad_fn = jax.grad(loss_fn, has_aux=True)
 
@@ -385,9 +397,11 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
             return (params, opt_state, lr), stats
 
         def epoch(carry, key):
-            perm = jax.random.permutation(key, batch)
-            shuffled = jax.tree.map(
-                lambda x: x[perm].reshape((cfg.num_minibatches, -1) + x.shape[1:]), flat)
+            perm = jax.random.permutation(key, global_batch)
+            rows = jax.lax.dynamic_index_in_dim(  # [num_minibatches, share]
+                perm.reshape(cfg.num_minibatches, devices, share), device, axis=1,
+                keepdims=False)
+            shuffled = jax.tree.map(lambda x: x[rows], flat)
             return jax.lax.scan(minibatch_step, carry, shuffled)
 
         (params, opt_state, lr), stats = jax.lax.scan(
@@ -425,13 +439,9 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
     def many(ts: TrainState) -> tuple[TrainState, dict[str, jax.Array]]:
         return jax.lax.scan(lambda s, _: iteration(s), ts, None, length=cfg.iterations_per_call)
 
-    def train(rng: jax.Array) -> tuple[TrainState, dict[str, jax.Array]]:
-        ts = init(rng)
-        return jax.lax.scan(lambda s, _: iteration(s), ts, None, length=cfg.num_iterations)
-
     if mesh is None:
         return Trainer(config=cfg, env=env, init=init, iteration=iteration,
-                       train_step=jax.jit(many, donate_argnums=0), train=train,
+                       train_step=jax.jit(many, donate_argnums=0),
                        start_envs=start_envs, rollout=rollout, update=update,
                        reset_capacity=capacity)
     specs = state_specs(jax.eval_shape(init, jax.random.PRNGKey(0)))
@@ -443,9 +453,8 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
     step = jax.jit(sharded, in_shardings=(shardings,),
                    out_shardings=(shardings, NamedSharding(mesh, P())), donate_argnums=0)
     return Trainer(config=cfg, env=env, init=init, iteration=iteration, train_step=step,
-                   train=train, start_envs=start_envs,
-                   rollout=rollout, update=update, reset_capacity=capacity, mesh=mesh,
-                   shardings=shardings)
+                   start_envs=start_envs, rollout=rollout, update=update,
+                   reset_capacity=capacity, mesh=mesh, shardings=shardings)
 
 
 def state_specs(state: TrainState) -> TrainState:

@@ -1,9 +1,12 @@
 """Run by tests/test_parallel.py in a fresh process with 4 host CPU devices.
 
-1. The same global batch on 1 and on 4 devices gives the same training (num_minibatches=1,
-   so every gradient is over the whole batch and only summation order differs).
+1. The same global batch on 1 and on 4 devices gives the same training: the minibatches are
+   drawn from the global batch (ppo.update), so with 2 minibatches per epoch every gradient
+   is over the same rows and only summation order differs. Episodes last 0.1 s (5 steps),
+   so they end inside every 4-step rollout and the auto-reset and episode statistics are
+   compared too.
 2. A checkpoint written by the 4-device run resumes on 2 devices and on 1.
-Prints one JSON line of the largest differences.
+Prints one JSON line of the largest differences and the fewest episodes ended in a row.
 """
 
 import json
@@ -21,19 +24,26 @@ from jaxloco import config as cfglib  # noqa: E402
 import envs  # noqa: E402,F401  (registers the task definitions)
 from jaxloco.running import experiment  # noqa: E402
 
-TINY = ("ppo.num_envs=8", "ppo.unroll_length=4", "ppo.num_minibatches=1", "ppo.num_epochs=2",
+TINY = ("ppo.num_envs=8", "ppo.unroll_length=4", "ppo.num_minibatches=2", "ppo.num_epochs=2",
         "ppo.actor_hidden=(32,16)", "ppo.critic_hidden=(32,16)", "run.checkpoint_every=2",
-        "ppo.iterations_per_call=2")
+        "ppo.iterations_per_call=2", "env.episode_length_s=0.1")
 
 
 def rows(run_dir):
     return [json.loads(l) for l in (run_dir / "metrics.jsonl").read_text().splitlines()]
 
 
-def max_diff(a, b):
+def metric_keys(a, b):
     keys = [k for k in a[0] if k.startswith(("train/", "episode/", "rollout/"))
             and k != "train/grad_norm"]
-    return max(abs(ra[k] - rb[k]) / (1e-3 + abs(ra[k])) for ra, rb in zip(a, b) for k in keys)
+    assert all(set(keys) <= set(r) for r in a + b), "a metric is missing from a row"
+    return keys
+
+
+def max_diff(a, b):
+    """(largest relative difference of a metric over the rows, that metric's name)."""
+    return max((abs(ra[k] - rb[k]) / (1e-3 + abs(ra[k])), k)
+               for ra, rb in zip(a, b) for k in metric_keys(a, b))
 
 
 def weights_diff(pa, pb):
@@ -56,12 +66,16 @@ def main(out: Path):
     experiment.run(cfg, half, quiet=True)
     cfg = cfglib.override(experiment.load_config(half), ["run.devices=2", "ppo.num_iterations=4"])
     experiment.run(cfg, half, resume=True, quiet=True)
+    d14, key14 = max_diff(rows(runs[1]), rows(runs[4]))
+    d42, key42 = max_diff(rows(runs[4]), rows(half))
     result = {
-        "rel_metric_diff_1_vs_4": max_diff(rows(runs[1]), rows(runs[4])),
+        "rel_metric_diff_1_vs_4": d14, "worst_metric_1_vs_4": key14,
         "weight_diff_1_vs_4": weights_diff(runs[1] / "policy.npz", runs[4] / "policy.npz"),
-        "rel_metric_diff_4_vs_4to2": max_diff(rows(runs[4]), rows(half)),
+        "rel_metric_diff_4_vs_4to2": d42, "worst_metric_4_vs_4to2": key42,
         "weight_diff_4_vs_4to2": weights_diff(runs[4] / "policy.npz", half / "policy.npz"),
         "iterations_resumed": [r["iteration"] for r in rows(half)],
+        "fewest_episodes_ended": min(r["episode/count"] for run in (runs[1], runs[4], half)
+                                     for r in rows(run)),
     }
     print(json.dumps(result))
 
