@@ -14,9 +14,12 @@ from jaxloco.running.checkpoint import CheckpointError
 from jaxloco.deployment.numpy_policy import NumpyPolicy, PolicyFileError
 from jaxloco.learning.ppo import policy_apply
 
+# 0.1 s (5-step) episodes: every iteration ends some and auto-resets them, so the training,
+# resume and fault tests compare episode statistics and states across resets too.
 TINY = ("ppo.num_envs=8", "ppo.unroll_length=4", "ppo.num_iterations=4",
         "ppo.iterations_per_call=2", "ppo.num_minibatches=2", "ppo.num_epochs=2",
-        "ppo.actor_hidden=(32,16)", "ppo.critic_hidden=(32,16)", "run.checkpoint_every=2")
+        "ppo.actor_hidden=(32,16)", "ppo.critic_hidden=(32,16)", "run.checkpoint_every=2",
+        "env.episode_length_s=0.1")
 
 
 def tiny_config(*extra):
@@ -44,6 +47,7 @@ def test_run_writes_everything(straight_run):
     for key in ("train/policy_loss", "train/kl", "episode/count", "rollout/lin_vel_error",
                 "perf/env_steps_per_s"):
         assert key in rows[-1]
+    assert all(r["episode/count"] > 0 for r in rows)  # episodes ended in every iteration
     for row in rows:  # episode statistics exactly where an episode ended
         ended = row["episode/count"] > 0
         for key in ("episode/return", "episode/fall_rate", "episode/reward/track_lin_vel_xy_exp"):
@@ -73,6 +77,8 @@ def test_resume_continues_exactly(straight_run, tmp_path):
     experiment.run(config, half, resume=True, quiet=True)
     a, b = _rows(run_dir), _rows(half)
     assert [r["iteration"] for r in b] == [1, 2, 3, 4]
+    # episodes ended (and envs reset) on both sides of the checkpoint at iteration 2
+    assert all(r["episode/count"] > 0 for r in b)
     for ra, rb in zip(a, b):
         for key in ra:
             if key.startswith(("train/", "episode/", "rollout/")):
