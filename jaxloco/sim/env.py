@@ -99,18 +99,10 @@ def _lowest_point_fn(model: mujoco.MjModel, geoms: np.ndarray):
     sizes = model.geom_size[geoms].astype(np.float32)
 
     def lowest(xpos: jax.Array, xmat: jax.Array) -> jax.Array:
-        values = []
-        for g, kind, size in zip(geoms, types, sizes):
-            z, rot_z = xpos[g, 2], xmat[g, 2, :]  # row 2: world z of the local axes
-            if kind == mujoco.mjtGeom.mjGEOM_BOX:
-                values.append(z - jnp.sum(jnp.abs(rot_z) * size))
-            elif kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
-                values.append(z - jnp.abs(rot_z[2]) * size[1] - size[0])
-            else:  # sphere
-                values.append(z - size[0])
-        if not values:
+        if not types:
             return jnp.asarray(jnp.inf)
-        return jnp.min(jnp.stack(values))
+        return jnp.min(jnp.stack([rb.lowest_z(kind, size, xpos[g, 2], xmat[g, 2, :], jnp)
+                                  for g, kind, size in zip(geoms, types, sizes)]))
 
     return lowest
 
@@ -387,10 +379,14 @@ class RobotEnv(Env):
         the dynamics would only be compiled into every auto-reset for nothing. A 1024-env reset
         block compiles in 6.3 s instead of 10.7 s and runs in 1.42 ms instead of 2.19 ms on an
         H100 (``bench/compile_time.py``). The observation is bitwise the same (tested)."""
+        return mjx.collision(model, RobotEnv._refresh(model, data))
+
+    @staticmethod
+    def _refresh(model: mjx.Model, data: mjx.Data) -> mjx.Data:
+        """Body and site poses, the centre of mass and body velocities of qpos and qvel."""
         data = mjx.kinematics(model, data)
         data = mjx.com_pos(model, data)
-        data = mjx.com_vel(model, data)
-        return mjx.collision(model, data)
+        return mjx.com_vel(model, data)
 
     def _push_interval(self, rng: jax.Array) -> jax.Array:
         lo, hi = self.config.randomization.push_interval_s
@@ -431,9 +427,7 @@ class RobotEnv(Env):
         # integrates after computing them): refresh them, so that what the task reads of the
         # feet (positions, velocities for feet_slide) and of the torso is of the state
         # returned, not 5 ms older. Contacts stay those of the last substep's start.
-        data = mjx.kinematics(model, data)
-        data = mjx.com_pos(model, data)
-        return mjx.com_vel(model, data)
+        return self._refresh(model, data)
 
     def _point_velocity(self, data: mjx.Data, body: Any, point: jax.Array) -> jax.Array:
         """World linear velocity of a point fixed to ``body`` from its com-based velocity:

@@ -232,22 +232,24 @@ def robot_ids(robot: Robot, model: mujoco.MjModel) -> RobotIds:
     )
 
 
+def lowest_z(kind: int, size, z, rot_z, xp=np):
+    """Lowest world z of one primitive geom (box, capsule, sphere) at height ``z`` whose local
+    axes have world-z components ``rot_z`` (row 2 of its rotation); ``xp``: numpy or
+    jax.numpy, so that the MJX env and the numpy tools share the formula."""
+    if kind == mujoco.mjtGeom.mjGEOM_BOX:
+        return z - xp.sum(xp.abs(rot_z) * size)
+    if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+        return z - xp.abs(rot_z[2]) * size[1] - size[0]
+    if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+        return z - size[0]
+    raise ValueError(f"geom type {kind} is not a box, capsule or sphere")
+
+
 def lowest_points(model: mujoco.MjModel, data: mujoco.MjData, geoms: np.ndarray) -> np.ndarray:
     """Lowest world z of each primitive geom (box, capsule, sphere) in ``data``'s pose."""
-    out = []
-    for g in geoms:
-        kind, size = int(model.geom_type[g]), model.geom_size[g]
-        rot_z = data.geom_xmat[g].reshape(3, 3)[2, :]  # world z of the local axes
-        z = data.geom_xpos[g, 2]
-        if kind == mujoco.mjtGeom.mjGEOM_BOX:
-            out.append(z - np.sum(np.abs(rot_z) * size))
-        elif kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
-            out.append(z - abs(rot_z[2]) * size[1] - size[0])
-        elif kind == mujoco.mjtGeom.mjGEOM_SPHERE:
-            out.append(z - size[0])
-        else:
-            raise ValueError(f"geom {g} is not a box, capsule or sphere")
-    return np.asarray(out)
+    return np.asarray([lowest_z(int(model.geom_type[g]), model.geom_size[g],
+                                data.geom_xpos[g, 2], data.geom_xmat[g].reshape(3, 3)[2, :])
+                       for g in geoms])
 
 
 def standing_height(robot: Robot, model: mujoco.MjModel, ids: RobotIds) -> float:
