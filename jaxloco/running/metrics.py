@@ -10,6 +10,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from jaxloco.running.rundir import write_atomic
+
 
 def to_host(x: jax.Array) -> np.ndarray:
     """Numpy copy of a replicated array, also when the mesh spans several processes."""
@@ -48,9 +50,7 @@ def cut_log(run_dir: Path, iteration: int) -> list[dict[str, float]]:
     after it are trained again. Returns the kept rows."""
     path = run_dir / "metrics.jsonl"
     rows = [r for r in read_rows(path) if r.get("iteration", 0) <= iteration]
-    tmp = path.with_suffix(".jsonl.tmp")
-    tmp.write_text("".join(json.dumps(r) + "\n" for r in rows))
-    tmp.replace(path)
+    write_atomic(path, "".join(json.dumps(r) + "\n" for r in rows))
     return rows
 
 

@@ -16,6 +16,7 @@ import jax.numpy as jnp
 from jaxloco import config as cfglib
 from jaxloco.running import checkpoint
 from jaxloco.running.metrics import to_host
+from jaxloco.running.rundir import write_atomic
 
 RESUMABLE = ("ppo.num_iterations", "run.max_minutes", "run.checkpoint_every",
              "run.keep_checkpoints", "run.devices")
@@ -62,12 +63,10 @@ def check_changes(saved: Any, config: Any, newest_step: int) -> dict[str, list[A
 
 def write_config(run_dir: Path, config: Any, resumes: list[dict[str, Any]]) -> None:
     """config.json: the config the run trains with now, and the history of its resumes."""
-    path = run_dir / "config.json"
-    tmp = path.with_suffix(".json.tmp")
     # Keys in the tree's own order: a reward table's order is its order of summation, so a
     # resumed run that read it back sorted would add its terms up in other float roundings.
-    tmp.write_text(json.dumps({**cfglib.to_dict(config), "resumes": resumes}, indent=2))
-    tmp.replace(path)
+    write_atomic(run_dir / "config.json",
+                 json.dumps({**cfglib.to_dict(config), "resumes": resumes}, indent=2))
 
 
 def read_config(run_dir: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:

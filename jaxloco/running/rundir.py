@@ -26,6 +26,14 @@ class RunDirError(RuntimeError):
     """A run directory that holds another run, or that another process is writing."""
 
 
+def write_atomic(path: Path, text: str) -> None:
+    """Replace ``path`` with ``text`` in one rename, so a kill leaves the old file or the
+    new one, never half of either (config.json, summary.json, a cut metrics.jsonl)."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
 def new_run_dir(env_name: str, root: str | Path = "runs") -> Path:
     """Create and return ``root/ENV-%Y%m%d-%H%M%S``, or that name with -2, -3, ... when it is
     taken: ``mkdir`` is atomic, so two runs started in the same second get two names."""

@@ -7,6 +7,8 @@ import math
 from pathlib import Path
 from typing import Any, Callable
 
+from jaxloco.running.rundir import write_atomic
+
 Row = dict[str, float]
 
 MILESTONES: dict[str, tuple[Callable[[Row], bool], bool]] = {
@@ -44,10 +46,7 @@ class Milestones:
 
 
 def write_summary(run_dir: Path, data: dict[str, Any]) -> None:
-    path = run_dir / "summary.json"
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True))
-    tmp.replace(path)
+    write_atomic(run_dir / "summary.json", json.dumps(data, indent=2, sort_keys=True))
 
 
 def summarize(*, run_dir: Path, iterations: int, steps_per_iteration: int,
