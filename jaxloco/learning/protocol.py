@@ -22,10 +22,6 @@ from typing import Any, Protocol, runtime_checkable
 import jax
 from brax.envs.base import State
 
-METHODS = ("reset", "step", "reset_from", "desynchronize", "curriculum_state",
-           "reset_with_curriculum")
-
-
 @runtime_checkable
 class TrainEnv(Protocol):
     observation_size: Any
@@ -44,6 +40,11 @@ class TrainEnv(Protocol):
 
     def reset_with_curriculum(self, rng: jax.Array, curriculum: dict[str, jax.Array]
                               ) -> State: ...
+
+
+METHODS = tuple(name for name, value in vars(TrainEnv).items()
+                if callable(value) and not name.startswith("_"))
+"""The methods of the contract, in the order above."""
 
 
 def check(env: Any) -> None:
