@@ -102,13 +102,13 @@ def test_video_of_recorded_episodes(tmp_path, policy_file):
     code = f"""
 import numpy as np
 from jaxloco.deployment.numpy_policy import NumpyPolicy
-from jaxloco.evaluation.sim2sim import evaluate_native
-from jaxloco.evaluation.video import render, stock_model
+from jaxloco.evaluation.sim2sim import evaluate_native, native_model
+from jaxloco.evaluation.video import render
 from jaxloco.evaluation.evaluate import command_grid
 cmds = command_grid()[:2]
 rep = evaluate_native(NumpyPolicy.load({str(policy_file)!r}), cmds, 1, episode_s=0.3, record=2)
 assert len(rep['qpos']) == 2 and rep['qpos'][0].shape[1] == 26
-render(rep['qpos'], cmds, {str(out)!r}, stock_model('h1'))
+render(rep['qpos'], cmds, {str(out)!r}, native_model('h1'))
 """
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     run = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)

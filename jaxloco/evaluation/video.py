@@ -14,21 +14,14 @@ from typing import Sequence
 import mujoco
 import numpy as np
 
-from jaxloco.evaluation.sim2sim import stock_scene
-
-
-def stock_model(robot: str) -> mujoco.MjModel:
-    """The robot's stock Menagerie scene (meshes, flat floor), to draw native episodes in."""
-    return mujoco.MjModel.from_xml_path(str(stock_scene(robot)))
-
 
 def render(qpos_episodes: Sequence[np.ndarray], commands: Sequence[np.ndarray], path: str | Path,
            model: mujoco.MjModel, ctrl_dt: float = 0.02, fps: int = 10,
            size: tuple[int, int] = (256, 192)) -> Path:
     """qpos_episodes: per episode a [T, nq] array in ``model``'s qpos layout.
 
-    model: the scene to draw them in, with the robot's meshes (``stock_model`` for the stock
-    flat scene; ``terrain_scene`` for an env's height field)."""
+    model: the scene to draw them in, with the robot's meshes (``sim2sim.native_model`` for the
+    stock scene; ``terrain_scene`` for an env's height field)."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     from PIL import Image, ImageDraw
 
