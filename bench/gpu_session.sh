@@ -27,7 +27,7 @@ echo "training $task for $minutes min (hard limit $train_s s)"
 if [ -n "${RESUME_TAR:-}" ]; then
   rm -rf $run && tar -xf $RESUME_TAR -C /tmp && start_args="--resume $run"
 else
-  start_args="--env $task --run-dir $run"
+  start_args="--env $task --run-dir $run --overwrite"  # a warm machine may keep the last one
 fi
 timeout $train_s python3 train.py $start_args run.max_minutes=$minutes \
   run.checkpoint_every=${CKPT_EVERY:-100} "$@" 2>&1 | grep -v -i warp | tr '\r' '\n' \
