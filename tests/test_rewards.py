@@ -38,8 +38,10 @@ def test_lin_vel_z_l2():
 
 
 def test_dof_acc_and_torques_l2():
-    close(R.dof_acc_l2(jnp.array([10.0, -20.0, 0.0])), 500.0)   # 100 + 400
-    close(R.dof_torques_l2(jnp.array([3.0, 4.0])), 25.0)
+    close(R.dof_acc_l2(jnp.array([10.0, -20.0, 0.0]), jnp.ones(3)), 500.0)   # 100 + 400
+    close(R.dof_acc_l2(jnp.array([10.0, -20.0, 0.0]), jnp.array([1.0, 0, 1])), 100.0)
+    close(R.dof_torques_l2(jnp.array([3.0, 4.0]), jnp.ones(2)), 25.0)
+    close(R.dof_torques_l2(jnp.array([3.0, 4.0]), jnp.array([0.0, 1.0])), 16.0)
 
 
 def test_action_rate_l2():

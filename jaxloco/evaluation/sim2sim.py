@@ -37,10 +37,21 @@ def stock_scene(robot: str) -> Path:
     return get_robot(robot).scene_xml()
 
 
+def stock_spec(robot: str) -> mujoco.MjSpec:
+    """The stock scene as a spec, its actuators made torque motors (ctrl in N m, the policy
+    file's PD law drives them; a stock position servo gets its joint's force range)."""
+    from jaxloco.robots import get_robot
+    from jaxloco.sim.robot import torque_motors
+
+    spec = mujoco.MjSpec.from_file(str(stock_scene(robot)))
+    torque_motors(spec, get_robot(robot).joint_names)
+    return spec
+
+
 def native_model(robot: str, terrain: Terrain | None = None) -> mujoco.MjModel:
     """The robot's stock Menagerie scene, every collision shape active; on ``terrain``'s
     height field (the one MJX trains on) in place of the floor plane, if given."""
-    spec = mujoco.MjSpec.from_file(str(stock_scene(robot)))
+    spec = stock_spec(robot)
     if terrain is not None:
         for geom in [g for g in spec.geoms if g.type == mujoco.mjtGeom.mjGEOM_PLANE]:
             spec.delete(geom)
@@ -239,7 +250,7 @@ def stairs_model(robot: str, step_height: float, steps: int = 8, tread: float = 
                  width: float = 3.0, start: float = 1.0, landing: float = 3.0) -> mujoco.MjModel:
     """The robot's stock scene with a straight staircase of real boxes along +x: ``steps``
     risers of ``step_height`` and ``tread`` m treads from x = ``start``, then a landing."""
-    spec = mujoco.MjSpec.from_file(str(stock_scene(robot)))
+    spec = stock_spec(robot)
     end = start + steps * tread + landing
     for i in range(steps):
         x0, top = start + i * tread, (i + 1) * step_height

@@ -65,15 +65,33 @@ def _menagerie(name: str) -> Path:
     return path
 
 
-def _name_foot_capsules(spec: mujoco.MjSpec) -> None:
+# Menagerie's leg collision primitives, unnamed in the stock model: per leg, on the knee link
+# a shin capsule (r 0.025 m, 0.4 m long) and a knee sphere (r 0.05 m, 0.115 m below the knee
+# axis), on the hip-pitch link two thigh capsules (r 0.03 m). prepare() names them.
+_LEG_SHAPES = {  # (body suffix, geom type, how many) -> names per side
+    "knees": ("knee_link", mujoco.mjtGeom.mjGEOM_SPHERE, ("knee",)),
+    "shins": ("knee_link", mujoco.mjtGeom.mjGEOM_CAPSULE, ("shin",)),
+    "thighs": ("hip_pitch_link", mujoco.mjtGeom.mjGEOM_CAPSULE, ("thigh1", "thigh2")),
+}
+COLLIDERS = {key: tuple(f"{side}_{n}" for side in ("left", "right") for n in names)
+             for key, (_, _, names) in _LEG_SHAPES.items()}
+
+
+def _name(spec: mujoco.MjSpec, body: str, kind: mujoco.mjtGeom, names: tuple[str, ...]) -> None:
+    geoms = [g for g in spec.geoms if g.parent.name == body and g.type == kind]
+    if len(geoms) != len(names):
+        raise ValueError(f"expected {len(names)} {kind.name} geoms on {body} in the H1 model, "
+                         f"found {len(geoms)}")
+    for geom, name in zip(geoms, names):
+        geom.name = name
+
+
+def _name_collision_shapes(spec: mujoco.MjSpec) -> None:
     for body, names in zip(FOOT_BODIES, FOOT_GEOMS):
-        capsules = [g for g in spec.geoms
-                    if g.parent.name == body and g.type == mujoco.mjtGeom.mjGEOM_CAPSULE]
-        if len(capsules) != len(names):
-            raise ValueError(f"expected {len(names)} foot capsules on {body} in the H1 model, "
-                             f"found {len(capsules)}")
-        for geom, name in zip(capsules, names):
-            geom.name = name
+        _name(spec, body, mujoco.mjtGeom.mjGEOM_CAPSULE, names)
+    for side in ("left", "right"):
+        for suffix, kind, names in _LEG_SHAPES.values():
+            _name(spec, f"{side}_{suffix}", kind, tuple(f"{side}_{n}" for n in names))
 
 
 ROBOT = Robot(
@@ -99,5 +117,6 @@ ROBOT = Robot(
     foot_bodies=FOOT_BODIES,
     foot_geoms=FOOT_GEOMS,
     foot_site_pos=(0.04, 0.0, -0.07),
-    prepare=_name_foot_capsules,
+    colliders=COLLIDERS,
+    prepare=_name_collision_shapes,
 )

@@ -147,7 +147,8 @@ class RobotEnv(Env):
         self._torso_lowest = _lowest_point_fn(self.mj_model, self.ids.torso_geoms)
         self._base_rootid = int(self.mj_model.body_rootid[self.ids.base_body])
         self._foot_bodies = self.mj_model.site_bodyid[self.ids.foot_sites]
-        self.masks = {g: jnp.asarray(self.robot.group_mask(g)) for g in self.robot.groups}
+        self.masks = {g: jnp.asarray(self.robot.group_mask(g))
+                      for g in ("all", *self.robot.groups)}
         self.default_pose = jnp.asarray(self.robot.array("default_pose"))
         if self.terrain is not None:
             self._heights = jnp.asarray(self.terrain.heights)

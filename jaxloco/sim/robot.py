@@ -40,7 +40,12 @@ class PhysicsConfig:
     range so that the foot's draw decides."""
     joint_frictionloss: float = 0.0
     """Dry friction of every actuated joint, N m (MJX needs it non-zero in the model for a
-    randomised scale to take effect: it fixes the constraint layout)."""
+    randomised scale to take effect: it fixes the constraint layout). It replaces the stock
+    model's value (Menagerie's G1 has 0.3, its H1 none)."""
+    colliders: tuple[str, ...] = ()
+    """Sets of the robot's ``Robot.colliders`` (e.g. "knees", "shins") that collide with the
+    ground besides the feet, so that a leg cannot pass through a stair edge; each costs
+    contacts, so the tasks choose them from a measurement (bench/throughput.py)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,6 +80,9 @@ class Robot:
     """Names of each foot's contact geoms in the training model (``prepare`` may name them)."""
     foot_site_pos: tuple[float, float, float]
     """A site on each sole, in its foot body's frame: foot position and velocity."""
+    colliders: Mapping[str, tuple[str, ...]] = dataclasses.field(default_factory=dict)
+    """Named sets of primitive collision geoms besides the feet (``prepare`` may name or add
+    them) that ``PhysicsConfig.colliders`` can switch on against the ground."""
     hand_bodies: tuple[str, ...] = ()
     prepare: Callable[[mujoco.MjSpec], None] | None = None
     """Robot-specific edits of the stock spec before jaxloco's (e.g. naming the foot geoms)."""
@@ -86,6 +94,8 @@ class Robot:
             if len(values) != len(self.joint_names):
                 raise ValueError(f"robot {self.name}: {field} has {len(values)} values for "
                                  f"{len(self.joint_names)} joints")
+        if "all" in self.groups:
+            raise ValueError(f"robot {self.name}: the joint group name 'all' is reserved")
         for group, members in self.groups.items():
             unknown = sorted(set(members) - set(self.joint_names))
             if unknown:
@@ -107,7 +117,9 @@ class Robot:
         return np.asarray(getattr(self, field), np.float32)
 
     def group_mask(self, group: str) -> np.ndarray:
-        """[J] float mask of a joint group."""
+        """[J] float mask of a joint group ("all": every joint)."""
+        if group == "all":
+            return np.ones(self.num_joints, np.float32)
         if group not in self.groups:
             raise KeyError(f"robot {self.name} has no joint group {group!r}; it has "
                            f"{', '.join(sorted(self.groups))}")
@@ -135,10 +147,13 @@ def build_spec(robot: Robot, physics: PhysicsConfig = PhysicsConfig(), *, visual
     ``jaxloco.sim.terrain.Terrain.mujoco_hfield``; the ground geom is then that height field.
 
     - visual meshes and mesh assets dropped (unless ``visual``, kept for rendering);
-    - only the foot geoms collide, and only with the ground (``contype`` 0, ``conaffinity``
-      1 on the feet; the ground the other way round), with condim 3;
-    - motors' control ranges set to the robot's effort limits (torques come from our PD law);
-    - Newton solver with few iterations and Euler damping disabled, for MJX speed;
+    - only the foot geoms (and the ``physics.colliders`` sets) collide, and only with the
+      ground (``contype`` 0, ``conaffinity`` 1 on the robot; the ground the other way round),
+      with condim 3;
+    - every actuator a torque motor whose control range is the robot's effort limits (the
+      torques come from jaxloco's PD law; ``torque_motors``);
+    - Euler integration, Newton solver with few iterations and Euler damping disabled, for
+      MJX speed;
     - one site per sole (``Robot.foot_site``).
     A task adds its own bodies to the returned spec before compiling.
     """
@@ -152,22 +167,30 @@ def build_spec(robot: Robot, physics: PhysicsConfig = PhysicsConfig(), *, visual
         for mesh in list(spec.meshes):
             spec.delete(mesh)
     feet = {name for names in robot.foot_geoms for name in names}
+    unknown = sorted(set(physics.colliders) - set(robot.colliders))
+    if unknown:
+        raise ValueError(f"env.physics.colliders: robot {robot.name} has no collider sets "
+                         f"{unknown} (it has {', '.join(sorted(robot.colliders)) or 'none'})")
+    legs = {name for key in physics.colliders for name in robot.colliders[key]}
     found = set()
     for geom in spec.geoms:
-        if geom.name in feet:
+        if geom.name in feet or geom.name in legs:
+            if geom.name in legs and int(geom.type) not in _PRIMITIVES:
+                raise ValueError(f"robot {robot.name}: collider {geom.name} is not a box, "
+                                 "capsule or sphere")
             found.add(geom.name)
             geom.contype, geom.conaffinity = 0, 1
-            geom.friction = [physics.foot_friction, 0.005, 0.0001]
             geom.condim = 3
+            if geom.name in feet:
+                geom.friction = [physics.foot_friction, 0.005, 0.0001]
         else:  # meshes kept for rendering must not collide either
             geom.contype, geom.conaffinity = 0, 0
-    if found != feet:
-        raise ValueError(f"robot {robot.name}: foot geoms {sorted(feet - found)} are not in "
+    if found != feet | legs:
+        raise ValueError(f"robot {robot.name}: geoms {sorted(feet | legs - found)} are not in "
                          "the model")
     for i, body in enumerate(robot.foot_bodies):
         spec.body(body).add_site(name=robot.foot_site(i), pos=list(robot.foot_site_pos))
-    for name, limit in zip(robot.joint_names, robot.effort_limit):
-        spec.actuator(name).ctrlrange = [-float(limit), float(limit)]
+    torque_motors(spec, robot.joint_names, robot.effort_limit)
     ground = dict(name="floor", contype=1, conaffinity=0, rgba=[0.8, 0.8, 0.8, 1],
                   friction=[physics.ground_friction, 0.005, 0.0001])
     if hfield is None:
@@ -178,16 +201,41 @@ def build_spec(robot: Robot, physics: PhysicsConfig = PhysicsConfig(), *, visual
                         userdata=np.asarray(data, np.float32).ravel().tolist())
         spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname="terrain",
                                 pos=list(pos), **ground)
-    if physics.joint_frictionloss > 0:
-        for name in robot.joint_names:
-            spec.joint(name).frictionloss = physics.joint_frictionloss
+    for name in robot.joint_names:
+        spec.joint(name).frictionloss = physics.joint_frictionloss
     opt = spec.option
     opt.timestep = physics.timestep
+    opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
     opt.solver = mujoco.mjtSolver.mjSOL_NEWTON
     opt.iterations = physics.iterations
     opt.ls_iterations = physics.ls_iterations
     opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_EULERDAMP
     return spec
+
+
+def torque_motors(spec: mujoco.MjSpec, joints: tuple[str, ...],
+                  limits: tuple[float, ...] | None = None) -> None:
+    """Make the actuator of each joint (named as the joint) a torque motor: ctrl is N m.
+
+    Stock models differ: Menagerie's H1 has motors, its G1 position servos (kp 500). jaxloco
+    applies its own PD law, so a servo becomes a unit-gain motor. limits: its control range
+    +-limit; None keeps a motor's stock range and gives a converted servo the joint's
+    ``actuatorfrcrange`` (the stock model's torque limit)."""
+    for i, name in enumerate(joints):
+        act = spec.actuator(name)
+        servo = act.biastype != mujoco.mjtBias.mjBIAS_NONE
+        act.gaintype, act.biastype = mujoco.mjtGain.mjGAIN_FIXED, mujoco.mjtBias.mjBIAS_NONE
+        act.gainprm = [1.0] + [0.0] * (len(act.gainprm) - 1)
+        act.biasprm = [0.0] * len(act.biasprm)
+        act.inheritrange = 0.0
+        if limits is not None:
+            limit = float(limits[i])
+        elif servo:
+            limit = float(max(abs(x) for x in spec.joint(name).actfrcrange))
+        else:
+            continue
+        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.ctrlrange = [-limit, limit]
 
 
 _PRIMITIVES = (int(mujoco.mjtGeom.mjGEOM_BOX), int(mujoco.mjtGeom.mjGEOM_CAPSULE),

@@ -106,14 +106,14 @@ def lin_vel_z_l2(lin_vel: jnp.ndarray) -> jnp.ndarray:
     return jnp.square(lin_vel[..., 2])
 
 
-def dof_acc_l2(joint_acc: jnp.ndarray) -> jnp.ndarray:
-    """sum(qdd^2) over joints. [..., J]."""
-    return jnp.sum(jnp.square(joint_acc), axis=-1)
+def dof_acc_l2(joint_acc: jnp.ndarray, mask: jnp.ndarray) -> jnp.ndarray:
+    """sum(qdd^2) over masked joints. [..., J]."""
+    return jnp.sum(jnp.square(joint_acc) * mask, axis=-1)
 
 
-def dof_torques_l2(torque: jnp.ndarray) -> jnp.ndarray:
-    """sum(tau^2) over joints. [..., J]."""
-    return jnp.sum(jnp.square(torque), axis=-1)
+def dof_torques_l2(torque: jnp.ndarray, mask: jnp.ndarray) -> jnp.ndarray:
+    """sum(tau^2) over masked joints. [..., J]."""
+    return jnp.sum(jnp.square(torque) * mask, axis=-1)
 
 
 def action_rate_l2(action: jnp.ndarray, last_action: jnp.ndarray) -> jnp.ndarray:
