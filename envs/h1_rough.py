@@ -15,7 +15,11 @@ from jaxloco.tasks.velocity import HeightScanConfig, VelocityConfig, VelocityTas
 
 def default_config() -> VelocityConfig:
     return VelocityConfig(
-        robot="h1", physics=PhysicsConfig(ground_friction=0.5, joint_frictionloss=0.1),
+        robot="h1",
+        # Knees and shins collide with the terrain as well as the feet, so that a shin cannot
+        # pass through a stair edge (README, "Leg collisions" has what each choice costs).
+        physics=PhysicsConfig(ground_friction=0.5, joint_frictionloss=0.1,
+                              colliders=("knees", "shins")),
         terrain_enabled=True, height_scan=HeightScanConfig(enabled=True),
         randomization_enabled=True)
 

@@ -1,0 +1,61 @@
+"""Leg collider sets: which stock shapes they name, and that a switched-on set really touches
+the ground in the training model (and a switched-off one passes through it)."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from jaxloco.robots import get_robot
+from jaxloco.sim import robot as rb
+
+
+def _ground_contacts(robot, colliders, base_z, pitch=0.0):
+    model = rb.build_spec(robot, rb.PhysicsConfig(colliders=colliders)).compile()
+    ids = rb.robot_ids(robot, model)
+    data = mujoco.MjData(model)
+    data.qpos[:3] = [0, 0, base_z]
+    data.qpos[3:7] = [np.cos(pitch / 2), 0, np.sin(pitch / 2), 0]
+    data.qpos[ids.qpos_adr] = robot.default_pose
+    mujoco.mj_forward(model, data)
+    floor = model.geom("floor").id
+    touching = {model.geom(int(g)).name for c in data.contact[:data.ncon]
+                for g in (c.geom1, c.geom2) if floor in (c.geom1, c.geom2) and g != floor}
+    return model, touching
+
+
+def test_h1_sets_are_menageries_shapes():
+    robot = get_robot("h1")
+    model = rb.build_spec(robot, rb.PhysicsConfig(colliders=("knees", "shins", "thighs"))
+                          ).compile()
+    expect = {"knees": (mujoco.mjtGeom.mjGEOM_SPHERE, 0.05),
+              "shins": (mujoco.mjtGeom.mjGEOM_CAPSULE, 0.025),
+              "thighs": (mujoco.mjtGeom.mjGEOM_CAPSULE, 0.03)}
+    for key, (kind, radius) in expect.items():
+        for name in robot.colliders[key]:
+            g = model.geom(name)
+            assert g.type == kind and g.size[0] == pytest.approx(radius), name
+            assert model.geom_conaffinity[g.id] == 1 and model.geom_contype[g.id] == 0
+
+
+@pytest.mark.parametrize("robot_name, sets", [("h1", ("knees", "shins")), ("g1", ("shins",))])
+def test_a_kneeling_robot_touches_the_ground_only_with_switched_on_sets(robot_name, sets):
+    """Pitched forward 80 deg and lowered until the legs lie on the floor: the shin shapes
+    touch the ground when their set is on, and nothing but the feet when all are off."""
+    robot = get_robot(robot_name)
+    legs = {n for key in sets for n in robot.colliders[key]}
+    feet = {n for names in robot.foot_geoms for n in names}
+    for z in np.linspace(0.6, 0.0, 61):  # lower until a leg shape touches
+        _, touching = _ground_contacts(robot, sets, z, pitch=1.4)
+        if touching & legs:
+            break
+    assert touching & legs, "no leg collider reached the ground"
+    _, off = _ground_contacts(robot, (), z, pitch=1.4)
+    assert off <= feet
+
+
+def test_rough_tasks_train_with_leg_colliders():
+    from jaxloco.tasks import get_task
+
+    assert get_task("h1_rough").config().physics.colliders == ("knees", "shins")
+    assert get_task("g1_rough").config().physics.colliders == ("shins",)
+    assert get_task("h1_flat").config().physics.colliders == ()
