@@ -45,7 +45,7 @@ class PhysicsConfig:
     colliders: tuple[str, ...] = ()
     """Sets of the robot's ``Robot.colliders`` (e.g. "knees", "shins") that collide with the
     ground besides the feet, so that a leg cannot pass through a stair edge; each costs
-    contacts, so the tasks choose them from a measurement (bench/throughput.py)."""
+    contacts, so the tasks choose them from a measurement (bench/colliders.sh)."""
 
 
 @dataclasses.dataclass(frozen=True)
