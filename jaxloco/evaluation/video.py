@@ -31,7 +31,11 @@ def render(qpos_episodes: Sequence[np.ndarray], commands: Sequence[np.ndarray], 
     width, height = size
     renderer = mujoco.Renderer(model, height, width)
     camera = mujoco.MjvCamera()  # a free camera whose look-at point follows the base
-    camera.distance, camera.elevation, camera.azimuth = 3.5, -15.0, 135.0
+    camera.elevation, camera.azimuth = -15.0, 135.0
+    # 3.5 m for the H1 (base ~1 m up), closer for a smaller robot: scaled by the first
+    # frame's base height
+    first = np.asarray(qpos_episodes[0])[0, 2] if len(qpos_episodes) else 1.0
+    camera.distance = 3.5 * float(np.clip(first, 0.5, 1.0))
     every = max(1, int(round(1.0 / (fps * ctrl_dt))))
     frames = []
     for qpos, command in zip(qpos_episodes, commands):
