@@ -47,9 +47,9 @@ def isaac_g1_rewards() -> dict[str, Term]:
 def default_config() -> VelocityConfig:
     return VelocityConfig(
         robot="g1",
-        # The shins collide with the terrain as well as the feet (as h1_rough's knees and
-        # shins), so that a shin cannot pass through a stair edge.
-        physics=PhysicsConfig(ground_friction=0.5, joint_frictionloss=0.1, colliders=("shins",)),
+        # Only the feet collide with the terrain, as on h1_rough; env.physics.colliders=shins
+        # or shins,thighs adds leg capsules (README, "Leg collisions").
+        physics=PhysicsConfig(ground_friction=0.5, joint_frictionloss=0.1),
         rewards=isaac_g1_rewards(), termination=G1_TERMINATION,
         terrain_enabled=True, height_scan=HeightScanConfig(enabled=True),
         randomization_enabled=True,

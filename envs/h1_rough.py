@@ -16,10 +16,10 @@ from jaxloco.tasks.velocity import HeightScanConfig, VelocityConfig, VelocityTas
 def default_config() -> VelocityConfig:
     return VelocityConfig(
         robot="h1",
-        # Knees and shins collide with the terrain as well as the feet, so that a shin cannot
-        # pass through a stair edge (README, "Leg collisions" has what each choice costs).
-        physics=PhysicsConfig(ground_friction=0.5, joint_frictionloss=0.1,
-                              colliders=("knees", "shins")),
+        # Only the feet collide with the terrain: the configuration the README's h1_rough
+        # results were measured with. env.physics.colliders=knees,shins adds Menagerie's
+        # knee spheres and shin capsules (README, "Leg collisions": what they cost on a CPU).
+        physics=PhysicsConfig(ground_friction=0.5, joint_frictionloss=0.1),
         terrain_enabled=True, height_scan=HeightScanConfig(enabled=True),
         randomization_enabled=True)
 

@@ -53,9 +53,14 @@ def test_a_kneeling_robot_touches_the_ground_only_with_switched_on_sets(robot_na
     assert off <= feet
 
 
-def test_rough_tasks_train_with_leg_colliders():
-    from jaxloco.tasks import get_task
+def test_collider_override_reaches_the_training_model():
+    """env.physics.colliders on the command line switches a set on in the built env."""
+    from jaxloco import config as cfglib
+    from jaxloco.running import experiment
 
-    assert get_task("h1_rough").config().physics.colliders == ("knees", "shins")
-    assert get_task("g1_rough").config().physics.colliders == ("shins",)
-    assert get_task("h1_flat").config().physics.colliders == ()
+    config = cfglib.override(experiment.default_config("h1_flat"),
+                             ["env.physics.colliders=(knees,shins)"])
+    assert config.env.physics.colliders == ("knees", "shins")
+    model = rb.build_spec(get_robot("h1"), config.env.physics).compile()
+    on = {model.geom(g).name for g in range(model.ngeom) if model.geom_conaffinity[g]}
+    assert {"left_knee", "right_shin"} <= on and "left_thigh1" not in on

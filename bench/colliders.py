@@ -1,0 +1,80 @@
+"""What leg collisions cost: raw env steps/s of a task with each choice of collider sets
+(env.physics.colliders), all in one process and timed in interleaved rounds (A B C, A B C,
+...) so that every choice sees the same machine conditions; JSON out.
+
+    python bench/colliders.py --env h1_rough --sets none knees shins knees,shins
+    python bench/colliders.py --env g1_rough --sets none shins shins,thighs --num-envs 8192
+
+raw: a jitted lax.scan of the vmapped env step with uniform random actions (no learning,
+no resets), as bench/throughput.py's raw rate. Each row gives the median over the rounds
+and ``over_first``: its rate divided by the first choice's (list "none", feet only, first).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--env", default="h1_rough")
+    parser.add_argument("--sets", nargs="+", default=["none", "knees,shins"],
+                        help="collider choices: comma-separated set names, 'none' for feet only")
+    parser.add_argument("--num-envs", type=int, default=8192)
+    parser.add_argument("--raw-steps", type=int, default=100)
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--out", type=Path)
+    args = parser.parse_args()
+
+    import jax
+
+    import envs  # noqa: F401  (registers the task definitions)
+    from bench.throughput import random_steps
+    from jaxloco import config as cfglib
+    from jaxloco.running import experiment
+
+    device = jax.devices()[0]
+    runs = []
+    for sets in args.sets:
+        value = "" if sets == "none" else sets
+        config = cfglib.override(experiment.default_config(args.env),
+                                 [f"env.physics.colliders=({value})"])
+        env = experiment.build_env(config)
+        roll = jax.jit(random_steps(env, args.num_envs, args.raw_steps))
+        state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0),
+                                                              args.num_envs))
+        t0 = time.time()
+        compiled = roll.lower(state, jax.random.PRNGKey(1)).compile()
+        compile_s = time.time() - t0
+        jax.block_until_ready(compiled(state, jax.random.PRNGKey(1)))
+        runs.append({"sets": sets, "compiled": compiled, "state": state, "times": [],
+                     "compile_s": compile_s})
+    for r in range(args.rounds):
+        for run in runs:
+            t0 = time.time()
+            jax.block_until_ready(run["compiled"](run["state"], jax.random.PRNGKey(2 + r)))
+            run["times"].append(time.time() - t0)
+    rows = []
+    for run in runs:
+        median = sorted(run["times"])[len(run["times"]) // 2]
+        rows.append({"env": args.env, "colliders": run["sets"], "num_envs": args.num_envs,
+                     "raw_env_steps_per_s": args.num_envs * args.raw_steps / median,
+                     "raw_compile_s": run["compile_s"], "rounds": args.rounds,
+                     "device": device.device_kind, "platform": device.platform})
+    for row in rows:
+        row["over_first"] = row["raw_env_steps_per_s"] / rows[0]["raw_env_steps_per_s"]
+        print(json.dumps(row), flush=True)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(rows, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
