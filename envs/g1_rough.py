@@ -14,7 +14,7 @@ from jaxloco.sim.robot import PhysicsConfig
 from jaxloco.tasks import TaskSpec, register
 from jaxloco.tasks.rewards import Term
 from jaxloco.tasks.velocity import (HeightScanConfig, TerminationConfig, VelocityConfig,
-                                    VelocityTask)
+                                    VelocityTask, isaac_humanoid_rewards)
 
 # The G1 stands with its pelvis at about 0.78 m (H1: 0.98 m): the base-height termination
 # scales with it, 0.55 m x 0.78 / 0.98.
@@ -22,26 +22,19 @@ G1_TERMINATION = TerminationConfig(min_base_height=0.44)
 
 
 def isaac_g1_rewards() -> dict[str, Term]:
-    """Isaac Lab's G1 rough velocity reward table on Menagerie's joint groups."""
-    return {
-        "track_lin_vel_xy_exp": Term("track_lin_vel_xy_exp", 1.0, {"std": 0.5}),
+    """Isaac Lab's G1 rough velocity reward table on Menagerie's joint groups: the humanoid
+    (H1) table with the entries where the G1 differs (the table keeps its order)."""
+    rewards = isaac_humanoid_rewards()
+    rewards.update({
         "track_ang_vel_z_exp": Term("track_ang_vel_z_exp", 2.0, {"std": 0.5}),
-        "ang_vel_xy_l2": Term("ang_vel_xy_l2", -0.05),
-        "lin_vel_z_l2": Term("lin_vel_z_l2", 0.0),
         "dof_acc_l2": Term("dof_acc_l2", -1.25e-7, inputs={"mask": "mask/hips_knees"}),
         "dof_torques_l2": Term("dof_torques_l2", -1.5e-7, inputs={"mask": "mask/legs"}),
-        "action_rate_l2": Term("action_rate_l2", -0.005),
-        "feet_air_time_positive_biped": Term("feet_air_time_positive_biped", 0.25,
-                                             {"threshold": 0.4}),
         "feet_slide": Term("feet_slide", -0.1),
-        "flat_orientation_l2": Term("flat_orientation_l2", -1.0),
-        "dof_pos_limits": Term("dof_pos_limits", -1.0, inputs={"mask": "mask/ankles"}),
-        "termination_penalty": Term("termination_penalty", -200.0),
         "joint_deviation_hip": Term("joint_deviation_l1", -0.1,
                                     inputs={"mask": "mask/hip_yaw_roll"}),
         "joint_deviation_arms": Term("joint_deviation_l1", -0.1, inputs={"mask": "mask/arms"}),
-        "joint_deviation_torso": Term("joint_deviation_l1", -0.1, inputs={"mask": "mask/torso"}),
-    }
+    })
+    return rewards
 
 
 def default_config() -> VelocityConfig:

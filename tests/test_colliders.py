@@ -20,7 +20,7 @@ def _ground_contacts(robot, colliders, base_z, pitch=0.0):
     floor = model.geom("floor").id
     touching = {model.geom(int(g)).name for c in data.contact[:data.ncon]
                 for g in (c.geom1, c.geom2) if floor in (c.geom1, c.geom2) and g != floor}
-    return model, touching
+    return touching
 
 
 def test_h1_sets_are_menageries_shapes():
@@ -45,11 +45,11 @@ def test_a_kneeling_robot_touches_the_ground_only_with_switched_on_sets(robot_na
     legs = {n for key in sets for n in robot.colliders[key]}
     feet = {n for names in robot.foot_geoms for n in names}
     for z in np.linspace(0.6, 0.0, 61):  # lower until a leg shape touches
-        _, touching = _ground_contacts(robot, sets, z, pitch=1.4)
+        touching = _ground_contacts(robot, sets, z, pitch=1.4)
         if touching & legs:
             break
     assert touching & legs, "no leg collider reached the ground"
-    _, off = _ground_contacts(robot, (), z, pitch=1.4)
+    off = _ground_contacts(robot, (), z, pitch=1.4)
     assert off <= feet
 
 

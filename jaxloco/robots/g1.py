@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import mujoco
 
-from jaxloco.sim.robot import Robot, menagerie_file
+from jaxloco.sim.robot import Robot, menagerie_file, name_geoms
 
 _LEG = ("hip_pitch", "hip_roll", "hip_yaw", "knee", "ankle_pitch", "ankle_roll")
 _ARM = ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow", "wrist_roll",
@@ -116,12 +116,7 @@ def _add(body: mujoco.MjsBody, name: str, kind: mujoco.mjtGeom, radius: float,
 
 def _prepare(spec: mujoco.MjSpec) -> None:
     for body, names in zip(FOOT_BODIES, FOOT_GEOMS):
-        spheres = [g for g in spec.geoms if g.parent.name == body and g.type == SPHERE]
-        if len(spheres) != len(names):
-            raise ValueError(f"expected {len(names)} foot spheres on {body} in the G1 model, "
-                             f"found {len(spheres)}")
-        for geom, name in zip(spheres, names):
-            geom.name = name
+        name_geoms(spec, body, SPHERE, names)
     for side in ("left", "right"):
         for part, (body, kind, radius, where) in _ADDED.items():
             _add(spec.body(f"{side}_{body}"), f"{side}_{part}", kind, radius, where)

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import mujoco
 
-from jaxloco.sim.robot import Robot, menagerie_file
+from jaxloco.sim.robot import Robot, menagerie_file, name_geoms
 
 # Policy/actuator joint order: Menagerie's order (legs, torso, arms).
 JOINT_NAMES: tuple[str, ...] = (
@@ -64,21 +64,12 @@ COLLIDERS = {key: tuple(f"{side}_{n}" for side in ("left", "right") for n in nam
              for key, (_, _, names) in _LEG_SHAPES.items()}
 
 
-def _name(spec: mujoco.MjSpec, body: str, kind: mujoco.mjtGeom, names: tuple[str, ...]) -> None:
-    geoms = [g for g in spec.geoms if g.parent.name == body and g.type == kind]
-    if len(geoms) != len(names):
-        raise ValueError(f"expected {len(names)} {kind.name} geoms on {body} in the H1 model, "
-                         f"found {len(geoms)}")
-    for geom, name in zip(geoms, names):
-        geom.name = name
-
-
 def _name_collision_shapes(spec: mujoco.MjSpec) -> None:
     for body, names in zip(FOOT_BODIES, FOOT_GEOMS):
-        _name(spec, body, mujoco.mjtGeom.mjGEOM_CAPSULE, names)
+        name_geoms(spec, body, mujoco.mjtGeom.mjGEOM_CAPSULE, names)
     for side in ("left", "right"):
         for suffix, kind, names in _LEG_SHAPES.values():
-            _name(spec, f"{side}_{suffix}", kind, tuple(f"{side}_{n}" for n in names))
+            name_geoms(spec, f"{side}_{suffix}", kind, tuple(f"{side}_{n}" for n in names))
 
 
 ROBOT = Robot(

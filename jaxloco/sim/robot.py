@@ -226,6 +226,18 @@ def build_spec(robot: Robot, physics: PhysicsConfig = PhysicsConfig(), *, visual
     return spec
 
 
+def name_geoms(spec: mujoco.MjSpec, body: str, kind: mujoco.mjtGeom,
+               names: tuple[str, ...]) -> None:
+    """Name the geoms of type ``kind`` on ``body``, in model order (a ``Robot.prepare`` step
+    for stock models that leave their collision shapes unnamed); refuses another count."""
+    geoms = [g for g in spec.geoms if g.parent.name == body and g.type == kind]
+    if len(geoms) != len(names):
+        raise ValueError(f"expected {len(names)} {kind.name} geoms on {body} in "
+                         f"{spec.modelname}, found {len(geoms)}")
+    for geom, name in zip(geoms, names):
+        geom.name = name
+
+
 def torque_motors(spec: mujoco.MjSpec, joints: tuple[str, ...],
                   limits: tuple[float, ...] | None = None) -> None:
     """Make the actuator of each joint (named as the joint) a torque motor: ctrl is N m.
