@@ -1,0 +1,145 @@
+"""jaxloco's g1_flat against MuJoCo Playground's G1JoystickFlatTerrain, same card, one process.
+
+    pip install playground                 # not a jaxloco dependency; it fetches Menagerie itself
+    python bench/playground.py --num-envs 8192 --out results/playground.json
+
+Playground side: its own env (``impl`` jax, the MJX it published with, or warp if installed)
+trained by Brax PPO with Playground's own config for the task
+(``locomotion_params.brax_ppo_config``: 8192 envs, unroll 20, 32 minibatches of 256, 4 updates
+per batch, 512-256-128 networks), wrapped as Playground's training script wraps it, without
+domain randomisation (its script's default). Its rate is Brax's own ``training/sps`` of each
+training epoch after the first (which compiles); evaluation is not counted.
+jaxloco side: ``bench/throughput.py``'s training rate of ``--env`` at the same batch, and both
+envs' raw rate (the vmapped step with uniform random actions, no resets).
+
+Offline machines (the GPU image): install the wheel with ``pip install --no-deps --target
+DIR``, unpack Menagerie's ``unitree_g1`` folder (meshes included) into
+``DIR/mujoco_playground/external_deps/mujoco_menagerie/`` and put DIR on PYTHONPATH:
+Playground then finds its models and clones nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import functools
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from throughput import raw_rate, train_rate  # noqa: E402
+
+
+def _brax_on_new_jax() -> None:
+    """Brax 0.14.2's PPO calls jax.device_put_replicated / device_put_sharded, which jax >= 0.10
+    removed; give it their documented replacements (stack on a leading device axis, then
+    device_put) so Playground's own trainer runs unchanged on the jax jaxloco runs on."""
+    import jax
+    import jax.numpy as jnp
+
+    def replicated(x, devices):
+        return jax.device_put(jax.tree.map(lambda a: jnp.stack([a] * len(devices)), x),
+                              devices[0] if len(devices) == 1 else None)
+
+    def sharded(shards, devices):
+        return jax.device_put(jax.tree.map(lambda *a: jnp.stack(a), *shards),
+                              devices[0] if len(devices) == 1 else None)
+
+    for name, fn in (("device_put_replicated", replicated), ("device_put_sharded", sharded)):
+        try:
+            getattr(jax, name)
+        except AttributeError:
+            setattr(jax, name, fn)
+
+
+def playground_rate(task: str, impl: str, num_envs: int, epochs: int,
+                    steps_per_epoch: int, overrides: dict) -> dict:
+    """Brax PPO on Playground's env with Playground's config; per-epoch training/sps."""
+    import jax
+    from brax.training.agents.ppo import networks as ppo_networks
+    from brax.training.agents.ppo import train as ppo
+    from mujoco_playground import registry, wrapper
+    from mujoco_playground.config import locomotion_params
+
+    _brax_on_new_jax()
+    env = registry.load(task, config_overrides={"impl": impl})
+    eval_env = registry.load(task, config_overrides={"impl": impl})
+    params = locomotion_params.brax_ppo_config(task, impl)
+    params.num_envs = num_envs
+    params.update(overrides)
+    per_step = params.batch_size * params.unroll_length * params.num_minibatches
+    params.num_evals = epochs + 1
+    params.num_timesteps = epochs * max(1, steps_per_epoch // per_step) * per_step
+    training = dict(params)
+    factory = functools.partial(ppo_networks.make_ppo_networks, **training.pop("network_factory"))
+    num_eval_envs = training.pop("num_eval_envs", 128)
+    log = []
+    t0 = time.time()
+
+    def progress(num_steps, metrics):
+        log.append({"num_steps": int(num_steps), "wall_s": time.time() - t0,
+                    **{k: float(v) for k, v in metrics.items()
+                       if k in ("training/sps", "training/walltime", "eval/episode_reward")}})
+
+    ppo.train(environment=env, eval_env=eval_env, progress_fn=progress,
+              network_factory=factory, num_eval_envs=num_eval_envs, seed=1,
+              wrap_env_fn=wrapper.wrap_for_brax_training, **training)
+    sps = [e["training/sps"] for e in log if "training/sps" in e]
+    steady = sps[1:] or sps
+    return {"playground_task": task, "playground_impl": impl, "playground_overrides": overrides,
+            "playground_config": {k: (list(v) if isinstance(v, tuple) else v)
+                                  for k, v in training.items()
+                                  if isinstance(v, (int, float, str, bool, tuple))},
+            "playground_epochs": log,
+            "playground_train_env_steps_per_s": sorted(steady)[len(steady) // 2],
+            "playground_raw": raw_rate(env, num_envs, 100, 3)["raw_env_steps_per_s"],
+            "device": jax.devices()[0].device_kind}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", default="g1_flat", help="jaxloco task")
+    parser.add_argument("--playground-task", default="G1JoystickFlatTerrain")
+    parser.add_argument("--impl", default="jax", choices=["jax", "warp"])
+    parser.add_argument("--num-envs", type=int, default=8192)
+    parser.add_argument("--epochs", type=int, default=3,
+                        help="Playground training epochs (the first one compiles)")
+    parser.add_argument("--steps-per-epoch", type=int, default=5_000_000)
+    parser.add_argument("--pg", nargs="*", default=[], metavar="KEY=INT",
+                        help="override Playground's PPO config (smoke tests only: the "
+                        "comparison is with its own config)")
+    parser.add_argument("--train-calls", type=int, default=2)
+    parser.add_argument("--out", type=Path)
+    parser.add_argument("overrides", nargs="*", help="jaxloco config overrides, as for train.py")
+    args = parser.parse_args()
+
+    from jaxloco import config as cfglib
+    import envs  # noqa: F401  (registers the task definitions)
+    from jaxloco.running import experiment
+
+    row = {"env": args.env, "num_envs": args.num_envs}
+    config = cfglib.override(experiment.default_config(args.env), args.overrides)
+    env = experiment.build_env(config)
+    row.update(raw_rate(env, args.num_envs, 100, 3))
+    row.update(train_rate(env, dataclasses.replace(config.ppo, num_envs=args.num_envs),
+                          args.train_calls))
+    print(json.dumps(row), flush=True)
+    row.update(playground_rate(args.playground_task, args.impl, args.num_envs, args.epochs,
+                               args.steps_per_epoch,
+                               {k: int(v) for k, v in (kv.split("=") for kv in args.pg)}))
+    row["train_over_playground"] = (row["train_env_steps_per_s"]
+                                    / row["playground_train_env_steps_per_s"])
+    row["raw_over_playground"] = row["raw_env_steps_per_s"] / row["playground_raw"]
+    print(json.dumps(row), flush=True)
+    if args.out:
+        args.out.write_text(json.dumps(row, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
