@@ -5,7 +5,8 @@
    is over the same rows and only summation order differs. Episodes last 0.1 s (5 steps),
    so they end inside every 4-step rollout and the auto-reset and episode statistics are
    compared too.
-2. A checkpoint written by the 4-device run resumes on 2 devices and on 1.
+2. A checkpoint written by the 4-device run resumes on 1 device (whose program the
+   compilation cache already holds from step 1: the test's cost is the two compiles).
 Prints one JSON line of the largest differences and the fewest episodes ended in a row.
 """
 
@@ -60,19 +61,19 @@ def main(out: Path):
         cfg = cfglib.override(base, [f"run.devices={devices}", "ppo.num_iterations=4"])
         runs[devices] = out / f"d{devices}"
         experiment.run(cfg, runs[devices], quiet=True)
-    # 4-device checkpoint at iteration 2 (copied), resumed on 2 devices to iteration 4.
+    # 4-device checkpoint at iteration 2, resumed on 1 device to iteration 4.
     half = out / "half"
     cfg = cfglib.override(base, ["run.devices=4", "ppo.num_iterations=2"])
     experiment.run(cfg, half, quiet=True)
-    cfg = cfglib.override(experiment.load_config(half), ["run.devices=2", "ppo.num_iterations=4"])
+    cfg = cfglib.override(experiment.load_config(half), ["run.devices=1", "ppo.num_iterations=4"])
     experiment.run(cfg, half, resume=True, quiet=True)
     d14, key14 = max_diff(rows(runs[1]), rows(runs[4]))
     d42, key42 = max_diff(rows(runs[4]), rows(half))
     result = {
         "rel_metric_diff_1_vs_4": d14, "worst_metric_1_vs_4": key14,
         "weight_diff_1_vs_4": weights_diff(runs[1] / "policy.npz", runs[4] / "policy.npz"),
-        "rel_metric_diff_4_vs_4to2": d42, "worst_metric_4_vs_4to2": key42,
-        "weight_diff_4_vs_4to2": weights_diff(runs[4] / "policy.npz", half / "policy.npz"),
+        "rel_metric_diff_4_vs_4to1": d42, "worst_metric_4_vs_4to1": key42,
+        "weight_diff_4_vs_4to1": weights_diff(runs[4] / "policy.npz", half / "policy.npz"),
         "iterations_resumed": [r["iteration"] for r in rows(half)],
         "fewest_episodes_ended": min(r["episode/count"] for run in (runs[1], runs[4], half)
                                      for r in rows(run)),
