@@ -78,6 +78,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if policy.meta["env"] != name:
         print(f"note: policy was trained on {policy.meta['env']}, evaluating on {name}")
+    if getattr(task.env_class, "evaluation", "commands") == "episodes":
+        return _episodes(args, task, policy, path, name)
     if args.backend == "mujoco":
         from jaxloco.evaluation.sim2sim import evaluate_native
 
@@ -111,13 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.seconds:
         env_config = dataclasses.replace(env_config, episode_length_s=args.seconds)
     env = task.make(env_config)
-    if env.observation_size["state"][0] != policy.weights[0][0].shape[0]:
-        print(f"error: {path} expects {policy.weights[0][0].shape[0]} observations, {name} "
-              f"gives {env.observation_size['state'][0]}", file=sys.stderr)
-        return 2
-    if (policy.meta["robot"], policy.joint_names) != (env.robot.name, list(env.robot.joint_names)):
-        print(f"error: {path} drives robot {policy.meta['robot']!r}, {name} simulates "
-              f"{env.robot.name!r} (or another joint order)", file=sys.stderr)
+    if not _check_policy(policy, env, path, name):
         return 2
     gpu = jax.default_backend() == "gpu"
     per = args.episodes or (64 if gpu else 2)
@@ -135,6 +131,73 @@ def main(argv: list[str] | None = None) -> int:
                    {"episode_s": env_config.episode_length_s, "noise": args.noise,
                     "levels": args.levels, "terrain_types": args.terrain_types,
                     "device": jax.devices()[0].device_kind}, lambda: _scene(env))
+
+
+def _check_policy(policy, env, path, name) -> bool:
+    """The policy fits the env (observation size, robot and joint order); else an error."""
+    if env.observation_size["state"][0] != policy.weights[0][0].shape[0]:
+        print(f"error: {path} expects {policy.weights[0][0].shape[0]} observations, {name} "
+              f"gives {env.observation_size['state'][0]}", file=sys.stderr)
+        return False
+    if (policy.meta["robot"], policy.joint_names) != (env.robot.name, list(env.robot.joint_names)):
+        print(f"error: {path} drives robot {policy.meta['robot']!r}, {name} simulates "
+              f"{env.robot.name!r} (or another joint order)", file=sys.stderr)
+        return False
+    return True
+
+
+def _episodes(args, task, policy, path, name) -> int:
+    """A loco-manipulation task: episode outcomes (success, drops, falls, phases) at the
+    curriculum's last stage, in MJX (or native MuJoCo with --backend mujoco)."""
+    import dataclasses
+
+    import jax
+
+    from jaxloco.evaluation import manipulation as man
+
+    if args.command or args.levels or args.terrain_types or args.scene != "task":
+        print(f"error: {name} is evaluated by episodes: --command, --levels, --terrain-types "
+              "and --scene do not apply", file=sys.stderr)
+        return 2
+    config = man.eval_config(task.config(), noise=args.noise)
+    if args.seconds:
+        config = dataclasses.replace(config, episode_length_s=args.seconds)
+    if args.backend == "mujoco":
+        from jaxloco.evaluation.sim2sim import evaluate_native_episodes
+
+        episodes = args.episodes or 4
+        print(f"sim-to-sim: {path} in native MuJoCo (stock {policy.meta['robot']} model and the "
+              f"task's objects), {episodes} episodes of up to {config.episode_length_s:.0f} s")
+        report, scene = evaluate_native_episodes(
+            policy, task.make(config), episodes, seed=args.seed,
+            record=args.video_episodes if args.video else 0)
+        device = "cpu (native MuJoCo)"
+    else:
+        env = task.make(config)
+        if not _check_policy(policy, env, path, name):
+            return 2
+        gpu = jax.default_backend() == "gpu"
+        episodes = args.episodes or (4096 if gpu else 4)
+        print(f"evaluating {path} on {name}: {episodes} episodes of up to "
+              f"{config.episode_length_s:.0f} s at the last stage on {jax.default_backend()}")
+        report = man.evaluate_episodes(env, policy, episodes, seed=args.seed,
+                                       record=args.video_episodes if args.video else 0)
+        scene = lambda: _scene(env)  # noqa: E731
+        device = jax.devices()[0].device_kind
+    qpos, mocap = report.pop("qpos", None), report.pop("mocap", None)
+    report.update(policy=str(path), env=name, backend=args.backend,
+                  settings={"episodes": episodes, "episode_s": config.episode_length_s,
+                            "noise": args.noise, "seed": args.seed, "device": device})
+    print(man.format_table(report))
+    if args.json:
+        args.json.write_text(json.dumps(report, indent=2))
+        print(f"report: {args.json}")
+    if args.video:
+        from jaxloco.evaluation.video import render
+
+        labels = [f"episode {i}" for i in range(len(qpos))]
+        print(f"video: {render(qpos, labels, args.video, scene(), policy.meta['ctrl_dt'], mocap=mocap)}")
+    return 0
 
 
 def _task_config(task, policy, name):

@@ -317,3 +317,131 @@ def format_stairs(report: dict) -> str:
         lines.append(f"{c[0]:5.2f} {c[1]:5.2f} {c[2]:5.2f} | {r['episodes']:8d} "
                      f"{r['success_rate']:8.1%} {r['fall_rate']:6.1%} {r['climbed_m']:9.2f}")
     return "\n".join(lines)
+
+
+def native_task_model(env) -> mujoco.MjModel:
+    """The robot's stock scene (every collision shape) with ``env``'s objects added, made to
+    collide fully: in native MuJoCo the tables also block the robot (in the MJX training
+    model they touch only the objects, and the task ends an episode that walks into one)."""
+    from jaxloco.sim import objects
+
+    spec = stock_spec(env.robot.name)
+    env.add_to_scene(spec)
+    for geom in spec.geoms:
+        if (geom.contype, geom.conaffinity) == objects.FIXTURE_BITS:
+            geom.contype, geom.conaffinity = 3, 1
+    return spec.compile()
+
+
+def evaluate_native_episodes(policy: NumpyPolicy, env, episodes: int, seed: int = 0,
+                             record: int = 0) -> tuple[dict, object]:
+    """A loco-manipulation task's episodes in native MuJoCo: the stock robot and the task's
+    objects (``native_task_model``), each episode's layout drawn by the MJX env's own reset
+    at the last curriculum stage and copied over, the numpy policy and PD law at every
+    physics step. The observation and the phase, success, drop and fall rules are the
+    task's own functions, evaluated on the native state (the hands touch the box through the
+    stock model's wrist meshes, not the training model's capsules). Returns (the report of
+    ``manipulation.summarize``, a function giving the scene for a video)."""
+    import types
+
+    import jax
+    import jax.numpy as jnp
+
+    from jaxloco.evaluation import manipulation as man
+    from jaxloco.sim.objects import touching_native
+
+    model = native_task_model(env)
+    sim = NativeRobot(policy, model)
+    box_joint = model.joint(env.BOX)
+    bq, bv = int(box_joint.qposadr[0]), int(box_joint.dofadr[0])
+    box_geom = model.geom(env.BOX).id
+    box_body = model.body(env.BOX).id
+    hand_bodies = [model.body(f"{side}_wrist_yaw_link").id for side in ("left", "right")]
+    hand_geoms = [np.flatnonzero(model.geom_bodyid == b) for b in hand_bodies]
+    stage = env.config.stages.num_stages - 1
+    tol = env.config.phase.contact_tolerance
+
+    @jax.jit
+    def draw(key):
+        return env.reset_with_curriculum(key, {**env.initial_curriculum(key),
+                                               "stage": jnp.int32(stage)})
+
+    steps = env.episode_steps
+    out = {k: np.zeros(episodes) for k in ("steps", "terminated", "succeeded", "dropped",
+                                           "fell", "into_table", "max_phase", "success_time",
+                                           "box_mass")}
+    recorded, mocaps = [], []
+    no_offset = types.SimpleNamespace(rand=types.SimpleNamespace(joint_offset=0.0))
+    for e, key in enumerate(jax.random.split(jax.random.PRNGKey(seed), episodes)):
+        s = draw(key)
+        info = s.info["task"]
+        mjx_qpos = np.asarray(s.pipeline_state.qpos)
+        d = sim.data
+        mujoco.mj_resetData(model, d)
+        d.qpos[:7] = mjx_qpos[:7]
+        d.qpos[sim.qadr] = mjx_qpos[env.ids.qpos_adr]
+        d.qpos[bq:bq + 7] = mjx_qpos[env.box.qpos_adr:env.box.qpos_adr + 7]
+        d.mocap_pos[:] = np.asarray(s.pipeline_state.mocap_pos)
+        d.mocap_quat[:] = np.asarray(s.pipeline_state.mocap_quat)
+        model.body_mass[box_body] = float(info.box_mass)
+        model.geom_friction[box_geom, 0] = float(info.box_friction)
+        mujoco.mj_forward(model, d)
+        sim.last_action[:] = 0.0
+        phase, traj = info.phase, []
+
+        def quantities():
+            rot = _quat_to_mat(d.qpos[3:7])
+            box_rot = _quat_to_mat(d.qpos[bq + 3:bq + 7])
+            touching = [touching_native(model, d, g, [box_geom], tol) for g in hand_geoms]
+            return {
+                "rot": rot, "yaw": np.arctan2(rot[1, 0], rot[0, 0]),
+                "base_pos": d.qpos[:3].copy(), "base_height": d.qpos[2],
+                "base_lin_vel": rot.T @ d.qvel[0:3], "base_ang_vel": d.qvel[3:6].copy(),
+                "projected_gravity": -rot[2, :],
+                "joint_pos": d.qpos[sim.qadr].copy(), "joint_vel": d.qvel[sim.vadr].copy(),
+                "box_pos": d.qpos[bq:bq + 3].copy(), "box_rot": box_rot,
+                "box_lin_vel": d.qvel[bv:bv + 3].copy(),
+                "box_ang_vel": box_rot @ d.qvel[bv + 3:bv + 6],
+                "hands_contact": np.array(touching), "feet_contact": np.zeros(2, bool),
+                "torso_lowest": -1.0 if sim.torso_on_ground() else 1.0,
+            }
+
+        for t in range(steps):
+            q = quantities()
+            info = info.replace(phase=phase)
+            obs = env._observe(q, info, no_offset, jnp.asarray(sim.last_action), None)
+            action = policy.act(np.asarray(obs["state"]))
+            target = policy.joint_targets(action)
+            for _ in range(sim.decimation):
+                d.ctrl[sim.act] = policy.pd_torque(target, d.qpos[sim.qadr], d.qvel[sim.vadr])
+                mujoco.mj_step(model, d)
+            sim.last_action = action
+            mujoco.mj_kinematics(model, d)
+            if e < record:
+                traj.append(d.qpos.copy())
+            out["steps"][e] += 1
+            q = quantities()
+            if not np.all(np.isfinite(d.qpos)):
+                out["fell"][e] = out["terminated"][e] = 1
+                break
+            phase, success = env.next_phase(q, info)
+            success = bool(success)
+            out["max_phase"][e] = max(out["max_phase"][e], int(phase))
+            if success:
+                out["succeeded"][e], out["success_time"][e] = 1, (t + 1) * env.dt
+            dropped, fell = bool(env._dropped(q, info)), bool(env._fell(q, info))
+            into = bool(env._in_table(q, info))
+            if success or dropped or fell or into:
+                out["terminated"][e] = 1
+                out["dropped"][e], out["fell"][e], out["into_table"][e] = dropped, fell, into
+                break
+        out["box_mass"][e] = float(info.box_mass)
+        if e < record:
+            recorded.append(np.array(traj))
+            mocaps.append((d.mocap_pos.copy(), d.mocap_quat.copy()))
+    report = man.summarize(out, env.dt, len(env.PHASE_NAMES), env.PHASE_NAMES)
+    report["stage"] = stage
+    if record:
+        report["qpos"], report["mocap"] = recorded, mocaps
+    return report, lambda: native_task_model(env)
+

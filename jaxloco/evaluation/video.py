@@ -9,19 +9,22 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 import mujoco
 import numpy as np
 
 
-def render(qpos_episodes: Sequence[np.ndarray], commands: Sequence[np.ndarray], path: str | Path,
+def render(qpos_episodes: Sequence[np.ndarray], commands: Sequence[Any], path: str | Path,
            model: mujoco.MjModel, ctrl_dt: float = 0.02, fps: int = 10,
-           size: tuple[int, int] = (256, 192)) -> Path:
-    """qpos_episodes: per episode a [T, nq] array in ``model``'s qpos layout.
+           size: tuple[int, int] = (256, 192),
+           mocap: Sequence[tuple[np.ndarray, np.ndarray]] | None = None) -> Path:
+    """qpos_episodes: per episode a [T, nq] array in ``model``'s qpos layout; commands: per
+    episode its velocity command [3], or a label to write on its frames.
 
     model: the scene to draw them in, with the robot's meshes (``sim2sim.native_model`` for the
-    stock scene; ``terrain_scene`` for an env's height field)."""
+    stock scene; ``terrain_scene`` for an env's height field and objects). mocap: per episode
+    the (positions, quaternions) of the scene's mocap bodies (a task's fixtures)."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     from PIL import Image, ImageDraw
 
@@ -38,8 +41,11 @@ def render(qpos_episodes: Sequence[np.ndarray], commands: Sequence[np.ndarray], 
     camera.distance = 3.5 * float(np.clip(first, 0.5, 1.0))
     every = max(1, int(round(1.0 / (fps * ctrl_dt))))
     frames = []
-    for qpos, command in zip(qpos_episodes, commands):
-        label = f"cmd v_x {command[0]:+.2f} v_y {command[1]:+.2f} w_z {command[2]:+.2f}"
+    for k, (qpos, command) in enumerate(zip(qpos_episodes, commands)):
+        label = (command if isinstance(command, str) else
+                 f"cmd v_x {command[0]:+.2f} v_y {command[1]:+.2f} w_z {command[2]:+.2f}")
+        if mocap is not None:
+            data.mocap_pos[:], data.mocap_quat[:] = mocap[k]
         for q in np.asarray(qpos)[::every]:
             data.qpos[:] = q
             mujoco.mj_kinematics(model, data)

@@ -23,8 +23,9 @@ Where jaxloco's G1 differs from Isaac Lab's (``shared/REFERENCE.md`` section 7),
   Isaac Lab's 300 N m are beyond the hardware, and the stock model clamps there anyway.
 - Collision shapes. The stock model collides through meshes (slow in MJX) and four 5 mm
   spheres per foot. The training model keeps the foot spheres and adds capsules on the shins
-  and thighs (sizes from Menagerie's ``g1_mjx.xml``), which collide where a task switches
-  them on (``PhysicsConfig.colliders``). The
+  and thighs and a capsule on each hand (sizes from Menagerie's ``g1_mjx.xml``), which collide
+  where a task switches them on (``PhysicsConfig.colliders``: the loco-manipulation tasks
+  switch the hands on, to touch their objects). The
   torso gets a capsule and a head sphere (also from ``g1_mjx.xml``), which never collide but
   let the torso-contact termination see the torso reach the ground.
 """
@@ -92,9 +93,11 @@ FOOT_GEOMS = tuple(tuple(f"{side}_foot{i}" for i in range(1, 5)) for side in ("l
 CAPSULE, SPHERE = mujoco.mjtGeom.mjGEOM_CAPSULE, mujoco.mjtGeom.mjGEOM_SPHERE
 # Primitive shapes added to the stock model, from Menagerie's g1_mjx.xml:
 # name suffix -> (body suffix, type, radius, capsule end points or sphere centre).
+# (y of an end point is for the left side; the right side mirrors it.)
 _ADDED = {
     "shin": ("knee_link", CAPSULE, 0.045, (0.01, 0, 0, 0.01, 0, -0.15)),
     "thigh": ("hip_yaw_link", CAPSULE, 0.055, (0, 0, -0.03, -0.06, 0, -0.17)),
+    "hand": ("wrist_yaw_link", CAPSULE, 0.035, (0.07, 0, 0, 0.15, -0.02, 0)),
 }
 _TORSO = {
     "torso_collision": (CAPSULE, 0.09, (0.01, 0, 0.08, 0.01, 0, 0.2)),
@@ -102,6 +105,10 @@ _TORSO = {
 }
 COLLIDERS = {f"{part}s": tuple(f"{side}_{part}" for side in ("left", "right"))
              for part in _ADDED}
+
+
+def _mirror(where: tuple[float, ...], side: str) -> tuple[float, ...]:
+    return tuple(-v if side == "right" and i % 3 == 1 else v for i, v in enumerate(where))
 
 
 def _add(body: mujoco.MjsBody, name: str, kind: mujoco.mjtGeom, radius: float,
@@ -119,7 +126,8 @@ def _prepare(spec: mujoco.MjSpec) -> None:
         name_geoms(spec, body, SPHERE, names)
     for side in ("left", "right"):
         for part, (body, kind, radius, where) in _ADDED.items():
-            _add(spec.body(f"{side}_{body}"), f"{side}_{part}", kind, radius, where)
+            _add(spec.body(f"{side}_{body}"), f"{side}_{part}", kind, radius,
+                 _mirror(where, side))
     for name, (kind, radius, where) in _TORSO.items():
         _add(spec.body("torso_link"), name, kind, radius, where)
 

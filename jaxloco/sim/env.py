@@ -164,6 +164,18 @@ class RobotEnv(Env):
         """Add the task's bodies (objects, fixtures) to the training model before it is
         compiled. Default: none."""
 
+    def _scene_reset(self, rng: jax.Array, data: mjx.Data, sim: SimInfo,
+                     curriculum: dict[str, jax.Array]) -> tuple[mjx.Data, Any]:
+        """Place the task's objects in a fresh episode (their qpos, the fixtures'
+        ``mocap_pos``) before its first kinematics; returns (data, what was drawn), and what
+        was drawn is passed on to ``_task_reset``. Default: nothing to place."""
+        return data, None
+
+    def _task_model(self, model: mjx.Model, info: Any) -> mjx.Model:
+        """This env's model with the task's per-episode object properties written in (an
+        object's mass or friction drawn at reset, kept in the task info). Default: as is."""
+        return model
+
     def initial_curriculum(self, rng: jax.Array) -> dict[str, jax.Array]:
         """The curriculum state of an env's first episode: a random tile (levels
         0..max_init_level) and whatever the task adds."""
@@ -183,9 +195,9 @@ class RobotEnv(Env):
         return {}
 
     def _task_reset(self, rng: jax.Array, data: mjx.Data, q: dict[str, jax.Array],
-                    sim: SimInfo, curriculum: dict[str, jax.Array]
+                    sim: SimInfo, curriculum: dict[str, jax.Array], scene: Any
                     ) -> tuple[Any, dict[str, jax.Array]]:
-        """(task info, observation) of a fresh episode."""
+        """(task info, observation) of a fresh episode; scene: what ``_scene_reset`` drew."""
         raise NotImplementedError
 
     def _terminated(self, q: dict[str, jax.Array], info: Any) -> jax.Array:
@@ -303,14 +315,16 @@ class RobotEnv(Env):
         rand = dr.sample(cfg.randomization if self._randomized else _NO_RANDOMIZATION, k_rand,
                          self.mj_model.nbody, self.action_size)
         data = self._data0.replace(qpos=qpos, qvel=jnp.zeros(self.mj_model.nv))
-        data = self._place(self._model(rand), data)
         sim = SimInfo(
             rng=rng, step=jnp.zeros((), jnp.int32), first_step=jnp.zeros((), jnp.int32),
             last_action=jnp.zeros(self.action_size),
             action_history=jnp.zeros((self._delay + 1, self.action_size)),
             push_time_left=self._push_interval(k_push), origin=origin, terrain_level=level,
             terrain_type=kind, rand=rand)
-        info, obs = self._task_reset(k_task, data, self._quantities(data), sim, curriculum)
+        data, scene = self._scene_reset(jax.random.fold_in(k_task, 1), data, sim, curriculum)
+        data = self._place(self._model(rand), data)
+        info, obs = self._task_reset(k_task, data, self._quantities(data), sim, curriculum,
+                                     scene)
         zero = jnp.zeros(())
         metrics = {name: zero for name in self.metric_names()}
         return State(pipeline_state=data, obs=obs, reward=zero, done=zero, metrics=metrics,
@@ -322,7 +336,7 @@ class RobotEnv(Env):
         history = jnp.concatenate([action[None], sim.action_history[:-1]])
         applied = history[sim.rand.action_delay]
         data = self._push(state.pipeline_state, sim, k_push)
-        data = self._actuate(data, applied, sim.rand)
+        data = self._actuate(data, applied, sim.rand, state.info["task"])
         finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
         # A non-finite physics state ends the episode. Its quantities are zeroed, so that the
         # observation, every reward term and every metric of that step stay finite (a NaN
@@ -415,9 +429,10 @@ class RobotEnv(Env):
         torque = kp * (target - data.qpos[self.ids.qpos_adr]) - kd * data.qvel[self.ids.qvel_adr]
         return jnp.clip(torque, -limit, limit)
 
-    def _actuate(self, data: mjx.Data, action: jax.Array, rand: dr.Randomization) -> mjx.Data:
+    def _actuate(self, data: mjx.Data, action: jax.Array, rand: dr.Randomization,
+                 task_info: Any = None) -> mjx.Data:
         """The substeps of one policy step, then the kinematics of the state they reached."""
-        model = self._model(rand)
+        model = self._task_model(self._model(rand), task_info)
         target = self.default_pose + self.robot.action_scale * action
 
         def substep(d: mjx.Data, _: Any) -> tuple[mjx.Data, None]:

@@ -41,6 +41,9 @@ class Term:
     """Keyword arguments of ``fn`` that are numbers, not quantities."""
     inputs: dict[str, str] = dataclasses.field(default_factory=dict)
     """Argument of ``fn`` -> name of the task quantity passed for it, where they differ."""
+    phases: tuple[int, ...] = ()
+    """A multi-phase task's phases (indices) in which the term counts; () counts it in
+    every phase. Outside them its value is 0 (``aggregate``)."""
 
     SHORTHAND: ClassVar[str] = "weight"
 
@@ -57,11 +60,18 @@ class Term:
         return [self.inputs.get(a, a) for a in args if a not in self.params]
 
 
-def check_table(table: Mapping[str, Term], quantities: set[str] | None = None) -> None:
+def check_table(table: Mapping[str, Term], quantities: set[str] | None = None,
+                num_phases: int = 0) -> None:
     """Refuse a table with an unknown function, a parameter or input its function does not
-    take, a non-finite weight, or (given the task's quantity names) an input it lacks."""
+    take, a non-finite weight, (given the task's quantity names) an input it lacks, or phases
+    the task does not have (num_phases: 0 for a single-phase task)."""
     for name, term in table.items():
         where = f"env.rewards.{name}"
+        bad = [p for p in term.phases if isinstance(p, bool) or not isinstance(p, int)
+               or not 0 <= p < num_phases]
+        if bad:
+            raise ValueError(f"{where}.phases {tuple(term.phases)}: this task has "
+                             + (f"phases 0..{num_phases - 1}" if num_phases else "no phases"))
         if (isinstance(term.weight, bool) or not isinstance(term.weight, (int, float))
                 or not math.isfinite(term.weight)):
             raise ValueError(f"{where}.weight = {term.weight!r} is not a finite number")
@@ -167,6 +177,60 @@ def termination_penalty(terminated: jnp.ndarray) -> jnp.ndarray:
     return terminated.astype(jnp.float32)
 
 
+# ----------------------------------------------------------------- loco-manipulation terms
+# Positions are world-frame [..., 3] (or [..., 2] for xy) arrays; a task gates each term to
+# its phases with Term.phases.
+
+
+def point_to_target_exp(point: jnp.ndarray, target: jnp.ndarray, std: float = 0.5
+                        ) -> jnp.ndarray:
+    """exp(-|point - target|^2 / std^2): a point (the base, the object) near its target."""
+    return jnp.exp(-jnp.sum(jnp.square(point - target), axis=-1) / std**2)
+
+
+def hands_to_grips_exp(hands_pos: jnp.ndarray, grips_pos: jnp.ndarray, std: float = 0.2
+                       ) -> jnp.ndarray:
+    """Mean over hands of exp(-|hand - its grip point|^2 / std^2). [..., H, 3] each."""
+    return jnp.mean(jnp.exp(-jnp.sum(jnp.square(hands_pos - grips_pos), axis=-1) / std**2),
+                    axis=-1)
+
+
+def heading_to_target_cos(yaw: jnp.ndarray, base_xy: jnp.ndarray, target_xy: jnp.ndarray
+                          ) -> jnp.ndarray:
+    """cos of the angle between the base's heading and the direction to the target (1:
+    facing it). Within 0.1 m of the target the direction is undefined and the term is 1."""
+    delta = target_xy - base_xy
+    dist = jnp.linalg.norm(delta, axis=-1)
+    bearing = jnp.arctan2(delta[..., 1], delta[..., 0])
+    return jnp.where(dist > 0.1, jnp.cos(bearing - yaw), 1.0)
+
+
+def both_hands_contact(hands_contact: jnp.ndarray) -> jnp.ndarray:
+    """1 while every hand touches the object. [..., H] bool."""
+    return jnp.all(hands_contact, axis=-1).astype(jnp.float32)
+
+
+def object_lift_clipped(object_height_gain: jnp.ndarray, lift_height: float = 0.1
+                        ) -> jnp.ndarray:
+    """clip(height the object gained since the episode began / lift_height, 0, 1). [...]."""
+    return jnp.clip(object_height_gain / lift_height, 0.0, 1.0)
+
+
+def object_speed_l2(object_lin_vel: jnp.ndarray) -> jnp.ndarray:
+    """|v_object|^2: jerky handling. [..., 3]."""
+    return jnp.sum(jnp.square(object_lin_vel), axis=-1)
+
+
+def task_success(success: jnp.ndarray) -> jnp.ndarray:
+    """1 on the step the task succeeds (its completion bonus), else 0. [...]."""
+    return success.astype(jnp.float32)
+
+
+def object_dropped(dropped: jnp.ndarray) -> jnp.ndarray:
+    """1 on the step the object is dropped, else 0. [...]."""
+    return dropped.astype(jnp.float32)
+
+
 _NOT_TERMS = {"aggregate", "check_table", "evaluate"}
 
 
@@ -184,11 +248,19 @@ def evaluate(table: Mapping[str, Term], quantities: Mapping[str, jnp.ndarray]
     return values
 
 
-def aggregate(table: Mapping[str, Term], values: Mapping[str, jnp.ndarray], dt: float
-              ) -> tuple[jnp.ndarray, dict[str, jnp.ndarray]]:
+def aggregate(table: Mapping[str, Term], values: Mapping[str, jnp.ndarray], dt: float,
+              phase: jnp.ndarray | None = None) -> tuple[jnp.ndarray, dict[str, jnp.ndarray]]:
     """Total reward and the weighted per-term contributions (both already times dt), from
-    ``evaluate``'s values. Terms whose weight is 0 are left out of both."""
-    weighted = {k: values[k] * term.weight * dt for k, term in table.items()
+    ``evaluate``'s values. Terms whose weight is 0 are left out of both. phase: a multi-phase
+    task's current phase ([...] int), which gates the terms that name their ``phases``."""
+    def gate(term: Term) -> jnp.ndarray | float:
+        if not term.phases:
+            return 1.0
+        if phase is None:
+            raise ValueError(f"{term.fn} counts in phases {term.phases}, and no phase was given")
+        return jnp.isin(phase, jnp.asarray(term.phases)).astype(jnp.float32)
+
+    weighted = {k: values[k] * gate(term) * term.weight * dt for k, term in table.items()
                 if term.weight != 0.0}
     total = sum(weighted.values()) if weighted else jnp.zeros(())
     return total, weighted

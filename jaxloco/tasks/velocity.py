@@ -207,7 +207,7 @@ class VelocityTask(RobotEnv):
     # ----------------------------------------------------------------- reset and step
 
     def _task_reset(self, rng: jax.Array, data: mjx.Data, q: dict[str, jax.Array],
-                    sim: SimInfo, cur: dict[str, jax.Array]
+                    sim: SimInfo, cur: dict[str, jax.Array], scene: Any = None
                     ) -> tuple[VelocityInfo, dict[str, jax.Array]]:
         feet = self.robot.num_feet
         command, heading, standing = self._sample_command(rng, cur["command_range_x"])

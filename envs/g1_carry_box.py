@@ -1,0 +1,35 @@
+"""g1_carry_box: the Unitree G1 walks to a table, takes a box in both hands, carries it to a
+target 2-5 m away (a second table or the floor) and puts it down (``jaxloco.tasks.carry``).
+
+The box is 0.3 x 0.3 x 0.2 m, U(1, 8) kg, on a 0.7-0.9 m table 1-2 m ahead at the full
+stage; each env starts at stage 0 (a light box within reach, a target beside the table) and
+moves up by its running success rate. The G1 grasps with Menagerie's hand capsules
+(``g1.xml`` has no fingers): the ``hands`` collider set is on. Per-episode randomisation as
+on g1_rough, with gentler pushes (a robot holding a box). Whole-body policy, all 29 joints;
+the critic sees the box's velocity, mass and friction.
+"""
+
+from __future__ import annotations
+
+from envs.g1_rough import G1_TERMINATION
+from jaxloco.sim.randomization import RandomizationConfig
+from jaxloco.sim.robot import PhysicsConfig
+from jaxloco.tasks import TaskSpec, register
+from jaxloco.tasks.carry import CarryConfig, CarryTask
+
+
+def default_config() -> CarryConfig:
+    return CarryConfig(
+        robot="g1",
+        physics=PhysicsConfig(colliders=("hands",), joint_frictionloss=0.1),
+        termination=G1_TERMINATION,
+        episode_length_s=30.0,
+        randomization_enabled=True,
+        randomization=RandomizationConfig(added_base_mass=(-3.0, 3.0),
+                                          push_velocity=(0.2, 0.5)))
+
+
+TASK = register(TaskSpec(
+    name="g1_carry_box", env_class=CarryTask, config=default_config,
+    ppo={"num_envs": 8192, "num_iterations": 6000},
+    description="Unitree G1 carries a box from a table to a target (phases, stage curriculum)"))

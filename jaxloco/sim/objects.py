@@ -1,0 +1,128 @@
+"""Objects a task adds to the robot's scene: free boxes to carry and fixtures (tables) to put
+them on, with MJX-friendly primitive collision shapes, and what the task reads of them.
+
+Who collides with whom is set by contype/conaffinity bits (MuJoCo collides two geoms when
+``contype_a & conaffinity_b`` or ``contype_b & conaffinity_a``):
+
+========  =======  ===========  ===================================================
+geom      contype  conaffinity  touches
+========  =======  ===========  ===================================================
+ground       1          0       the robot's colliders, free objects
+robot        0          1       the ground, free objects (never itself, never fixtures)
+object       1          3       the ground, the robot's colliders, fixtures, objects
+fixture      2          0       free objects only
+========  =======  ===========  ===================================================
+
+A fixture is a mocap body, so each env places its own (``data.mocap_pos``) at every reset:
+a table is a tall box sunk into the floor until its top is at the episode's table height
+(a top at 0 is the floor itself). Fixtures do not touch the robot in the training model, so a
+task must keep the robot out of them (a termination); the native MuJoCo scene adds the
+same bodies with the same shapes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from jaxloco import math as jmath
+
+OBJECT_BITS = (1, 3)
+FIXTURE_BITS = (2, 0)
+FIXTURE_DEPTH = 1.0
+"""Height of a fixture's box, m: a table top can be anywhere from the floor to this high."""
+
+
+def add_free_box(spec: mujoco.MjSpec, name: str, half_size: tuple[float, float, float],
+                 mass: float, friction: float = 0.8,
+                 rgba: tuple[float, ...] = (0.8, 0.55, 0.3, 1.0)) -> None:
+    """A free-floating box (body ``name``, free joint ``name``, geom ``name``); its pose is
+    set in qpos at reset and its mass may be randomised per env (``body_mass``)."""
+    body = spec.worldbody.add_body(name=name, pos=[0, 0, float(half_size[2])])
+    body.add_freejoint(name=name)
+    contype, conaffinity = OBJECT_BITS
+    body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=list(half_size), mass=mass,
+                  contype=contype, conaffinity=conaffinity, condim=3,
+                  friction=[friction, 0.005, 0.0001], rgba=list(rgba))
+
+
+def add_fixture_box(spec: mujoco.MjSpec, name: str, half_xy: tuple[float, float],
+                    rgba: tuple[float, ...] = (0.45, 0.35, 0.25, 1.0)) -> None:
+    """A fixed box of FIXTURE_DEPTH height on a mocap body ``name`` (geom ``name``), whose
+    top a task puts at ``top_z`` with ``fixture_mocap_pos``."""
+    body = spec.worldbody.add_body(name=name, mocap=True, pos=[0, 0, -FIXTURE_DEPTH / 2])
+    contype, conaffinity = FIXTURE_BITS
+    body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX,
+                  size=[float(half_xy[0]), float(half_xy[1]), FIXTURE_DEPTH / 2],
+                  contype=contype, conaffinity=conaffinity, condim=3,
+                  friction=[0.8, 0.005, 0.0001], rgba=list(rgba))
+
+
+def fixture_mocap_pos(xy: jax.Array, top_z: jax.Array, xp=jnp) -> jax.Array:
+    """[3] mocap position that puts a fixture's top at ``top_z`` above (x, y)."""
+    return xp.stack([xy[0], xy[1], top_z - FIXTURE_DEPTH / 2])
+
+
+@dataclasses.dataclass(frozen=True)
+class FreeObjectIds:
+    body: int
+    geom: int
+    qpos_adr: int   # 7 entries: position, quaternion (w, x, y, z)
+    qvel_adr: int   # 6 entries: linear (world), angular (body frame)
+    half_size: np.ndarray
+
+
+def free_object_ids(model: mujoco.MjModel, name: str) -> FreeObjectIds:
+    joint = model.joint(name)
+    if joint.type[0] != mujoco.mjtJoint.mjJNT_FREE:
+        raise ValueError(f"object {name}: its joint is not a free joint")
+    return FreeObjectIds(body=model.body(name).id, geom=model.geom(name).id,
+                         qpos_adr=int(joint.qposadr[0]), qvel_adr=int(joint.dofadr[0]),
+                         half_size=np.asarray(model.geom(name).size, np.float32))
+
+
+def mocap_index(model: mujoco.MjModel, name: str) -> int:
+    index = int(model.body_mocapid[model.body(name).id])
+    if index < 0:
+        raise ValueError(f"body {name} is not a mocap body")
+    return index
+
+
+def object_pose(qpos: jax.Array, ids: FreeObjectIds) -> tuple[jax.Array, jax.Array]:
+    """(world position [3], world rotation [3, 3]) of a free object."""
+    a = ids.qpos_adr
+    return qpos[a:a + 3], jmath.quat_to_mat(qpos[a + 3:a + 7])
+
+
+def in_frame(point: jax.Array, origin: jax.Array, rot: jax.Array) -> jax.Array:
+    """A world point in the frame (origin, rot): rot^T (point - origin)."""
+    return rot.T @ (point - origin)
+
+
+def rot6(rot: jax.Array, xp=jnp) -> jax.Array:
+    """[6] the first two columns of a rotation matrix (a continuous orientation code)."""
+    return xp.concatenate([rot[:, 0], rot[:, 1]])
+
+
+def touching(contact, geoms_a: np.ndarray, geoms_b: np.ndarray, tolerance: float) -> jax.Array:
+    """[] bool: some contact of the MJX contact arrays between a geom of ``geoms_a`` and one of
+    ``geoms_b`` is closer than ``tolerance`` (penetrating contacts have negative distance)."""
+    g0, g1 = contact.geom[..., 0], contact.geom[..., 1]
+    a0, a1 = jnp.isin(g0, geoms_a), jnp.isin(g1, geoms_a)
+    b0, b1 = jnp.isin(g0, geoms_b), jnp.isin(g1, geoms_b)
+    return jnp.any((contact.dist < tolerance) & ((a0 & b1) | (a1 & b0)))
+
+
+def touching_native(model: mujoco.MjModel, data: mujoco.MjData, geoms_a, geoms_b,
+                    tolerance: float) -> bool:
+    """``touching`` on a native MuJoCo data's active contacts."""
+    a, b = set(int(g) for g in geoms_a), set(int(g) for g in geoms_b)
+    for c in data.contact[: data.ncon]:
+        g0, g1 = int(c.geom1), int(c.geom2)
+        if c.dist < tolerance and ((g0 in a and g1 in b) or (g1 in a and g0 in b)):
+            return True
+    return False

@@ -1,0 +1,560 @@
+"""Carry a box: walk to a table, grasp the box with both hands, lift it, carry it to a target
+and put it down there. A multi-phase loco-manipulation task on any robot of
+``jaxloco/robots/`` with a ``hands`` collider set.
+
+Scene (``jaxloco.sim.objects``): a free box and two fixtures, the pick table and the place
+target (a second table, or a patch of floor: a fixture sunk until its top is at 0). Every
+reset draws the layout relative to where the robot stands: the box on the pick table ahead of
+the robot, the target some metres from it to a side or behind, the box's mass and friction,
+the table heights. How far and how heavy grow with each env's stage (a curriculum from its
+running success rate, ``curriculum.stage``): stage 0 is a light box within reach and a target
+beside the table, the last stage the full ranges.
+
+Phases (``jaxloco.tasks.phases``): approach (base within ``reach_distance`` of the box),
+grasp (both hands touch it), lift (raised ``lift_height`` above where it lay, both hands on
+it; losing a hand goes back to grasp), carry (within ``near_target`` of the target, in xy),
+place (resting on the target: success). The phase is observed; the reward table gates its
+terms to phases (``Term.phases``), and its locomotion terms count in every phase.
+
+Episode ends: success (terminal, with the completion bonus), a drop (the box on the floor
+away from the target), a fall (base height, tilt, torso contact) or walking into a table's
+footprint (the fixtures do not touch the robot in the training model), or the time limit.
+The policy sees the robot's proprioception, the box pose, the two table tops and the
+target in the base frame, the phase and its hands' contacts; the critic also sees the box's
+velocity, mass and friction and the stage.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from brax.envs.base import State
+from flax import struct
+from mujoco import mjx
+
+from jaxloco import math as jmath
+from jaxloco.sim import objects as obj
+from jaxloco.sim.env import RobotEnv, SimConfig, SimInfo
+from jaxloco.tasks import curriculum, phases
+from jaxloco.tasks import rewards as R
+from jaxloco.tasks.rewards import Term
+from jaxloco.tasks.velocity import NoiseConfig, TerminationConfig
+
+PHASES = ("approach", "grasp", "lift", "carry", "place")
+APPROACH, GRASP, LIFT, CARRY, PLACE = range(len(PHASES))
+
+
+@dataclasses.dataclass(frozen=True)
+class Span:
+    """A range (lo, hi) that widens from ``easy`` at stage 0 to ``full`` at the last stage."""
+
+    easy: tuple[float, float]
+    full: tuple[float, float]
+
+
+@dataclasses.dataclass(frozen=True)
+class LayoutConfig:
+    """What each reset draws (uniformly, within the env's stage's ranges)."""
+
+    box_half_size: tuple[float, float, float] = (0.15, 0.15, 0.1)
+    """The box, 0.3 x 0.3 x 0.2 m."""
+    table_half_xy: tuple[float, float] = (0.3, 0.4)
+    """Both tables' tops, 0.6 m deep and 0.8 m wide."""
+    box_mass: Span = Span((1.0, 2.0), (1.0, 8.0))
+    """kg."""
+    box_friction: Span = Span((0.8, 0.8), (0.5, 1.0))
+    box_distance: Span = Span((0.5, 0.5), (1.0, 2.0))
+    """Robot base to box centre, along the robot's heading, m."""
+    box_lateral: Span = Span((0.0, 0.0), (-0.3, 0.3))
+    """Box centre sideways of the robot's heading, m."""
+    table_height: Span = Span((0.8, 0.8), (0.7, 0.9))
+    """Pick table top (and a target table's top), m."""
+    target_distance: Span = Span((0.8, 1.2), (2.0, 5.0))
+    """Box to target, in xy, m."""
+    target_bearing: Span = Span((1.4, 1.8), (1.2, math.pi))
+    """|Angle| from the robot's heading of the direction box -> target (0: beyond the
+    table, pi: back past the robot); its side is drawn at random, rad."""
+    target_floor_share: Span = Span((0.0, 0.0), (0.5, 0.5))
+    """Share of targets on the floor instead of a second table (only the upper end counts)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class StageConfig:
+    """The per-env stage curriculum (``curriculum.stage``)."""
+
+    num_stages: int = 5
+    alpha: float = 0.25
+    """Weight of the latest episode in the running success rate."""
+    advance: float = 0.6
+    retreat: float = 0.15
+    max_init_stage: int = 0
+    """First episodes start on a stage drawn from 0..max_init_stage."""
+
+
+@dataclasses.dataclass(frozen=True)
+class PhaseConfig:
+    """The measured conditions that move the phase on, and success."""
+
+    reach_distance: float = 0.6
+    """Approach ends when the base is this close to the box, in xy, m."""
+    lift_height: float = 0.05
+    """Lift ends when the box is this much higher than it lay (both hands on it), m."""
+    near_target: float = 0.3
+    """Carry ends when the box is this close to the target, in xy, m."""
+    place_tolerance: float = 0.1
+    """Success: box centre within this of the target in xy, m, ..."""
+    rest_tolerance: float = 0.03
+    """... its bottom within this of the target's top, m, ..."""
+    rest_speed: float = 0.2
+    """... and slower than this, m/s."""
+    drop_height: float = 0.03
+    """The box is dropped when its bottom is this low above the floor away from the target."""
+    table_margin: float = 0.05
+    """The base may not come closer than this to a table's footprint, m."""
+    contact_tolerance: float = 0.005
+    """A hand touches the box when their contact distance is below this, m."""
+
+
+def carry_rewards() -> dict[str, Term]:
+    """The phase terms (gated to their phases) and the locomotion-quality terms (all
+    phases). Weights are per second (times dt per step, as every jaxloco table)."""
+    a, g, l, c, p = range(len(PHASES))
+    return {
+        "approach": Term("point_to_target_exp", 1.0, {"std": 0.5},
+                         inputs={"point": "base_xy", "target": "stand_xy"}, phases=(a,)),
+        "face_goal": Term("heading_to_target_cos", 0.3,
+                          inputs={"target_xy": "goal_xy"}),
+        "reach": Term("hands_to_grips_exp", 1.0, {"std": 0.2}, phases=(a, g, l)),
+        "grasp": Term("both_hands_contact", 1.0, phases=(g, l, c, p)),
+        "lift": Term("object_lift_clipped", 2.0, {"lift_height": 0.1}, phases=(l, c)),
+        "carry": Term("point_to_target_exp", 2.0, {"std": 2.0},
+                      inputs={"point": "object_xy", "target": "target_xy"}, phases=(c, p)),
+        "place": Term("point_to_target_exp", 3.0, {"std": 0.2},
+                      inputs={"point": "object_pos", "target": "target_pos"}, phases=(p,)),
+        "object_speed": Term("object_speed_l2", -0.1, phases=(l, c, p)),
+        "success": Term("task_success", 1000.0),
+        "drop": Term("object_dropped", -500.0),
+        # Locomotion quality, from the G1 velocity table.
+        "ang_vel_xy_l2": Term("ang_vel_xy_l2", -0.05),
+        "flat_orientation_l2": Term("flat_orientation_l2", -1.0),
+        "action_rate_l2": Term("action_rate_l2", -0.005),
+        "dof_acc_l2": Term("dof_acc_l2", -1.25e-7, inputs={"mask": "mask/hips_knees"}),
+        "dof_torques_l2": Term("dof_torques_l2", -1.5e-7, inputs={"mask": "mask/legs"}),
+        "dof_pos_limits": Term("dof_pos_limits", -1.0, inputs={"mask": "mask/all"}),
+        "feet_slide": Term("feet_slide", -0.1),
+        "joint_deviation_hip": Term("joint_deviation_l1", -0.1,
+                                    inputs={"mask": "mask/hip_yaw_roll"}),
+        "joint_deviation_torso": Term("joint_deviation_l1", -0.1,
+                                      inputs={"mask": "mask/torso"}),
+        "termination_penalty": Term("termination_penalty", -200.0),
+    }
+
+
+@dataclasses.dataclass(frozen=True)
+class CarryConfig(SimConfig):
+    """Everything the carry task is made of (the physics fields are SimConfig's)."""
+
+    layout: LayoutConfig = LayoutConfig()
+    stages: StageConfig = StageConfig()
+    phase: PhaseConfig = PhaseConfig()
+    noise: NoiseConfig = NoiseConfig()
+    object_noise: float = 0.01
+    """U(-n, n) on the observed box, table and target positions, m."""
+    rewards: dict[str, Term] = dataclasses.field(default_factory=carry_rewards)
+    termination: TerminationConfig = TerminationConfig()
+
+
+@struct.dataclass
+class CarryInfo:
+    """The carry task's per-env state; fixed shapes, created in ``reset``."""
+
+    phase: jax.Array          # [] int32 current phase
+    max_phase: jax.Array      # [] int32 furthest phase reached this episode
+    stage: jax.Array          # [] int32 curriculum stage of this episode
+    success_rate: jax.Array   # [] running success rate (the stage curriculum's)
+    box_start_z: jax.Array    # [] box centre height at reset, m
+    table: jax.Array          # [3] pick table top centre, world
+    target: jax.Array         # [3] where the box centre rests when placed, world
+    target_top: jax.Array     # [] height of the target's surface, m
+    table_yaw: jax.Array      # [] both tables' yaw (the robot's at reset), rad
+    box_mass: jax.Array       # []
+    box_friction: jax.Array   # []
+    succeeded: jax.Array      # [] bool, latched
+    dropped: jax.Array        # [] bool, latched
+    success_time: jax.Array   # [] s from reset to success (-1 while not)
+
+
+class CarryTask(RobotEnv):
+    """Carry a box from one table to a target, with phases and a stage curriculum."""
+
+    BOX, TABLE, TARGET = "box", "pick_table", "place_target"
+    PHASE_NAMES = PHASES
+    evaluation = "episodes"
+    """eval.py evaluates this task by episode outcomes (``evaluation.manipulation``)."""
+
+    def __init__(self, config: CarryConfig = CarryConfig(), **kwargs):
+        if "hands" not in config.physics.colliders:
+            raise ValueError("the carry task needs env.physics.colliders to include hands "
+                             "(the robot's hand shapes that touch the box)")
+        super().__init__(config, **kwargs)
+        if self.terrain is not None:
+            raise ValueError("the carry task is on flat ground: set env.terrain_enabled=false")
+        n, feet = self.robot.num_joints, self.robot.num_feet
+        self.box = obj.free_object_ids(self.mj_model, self.BOX)
+        self._table_mocap = obj.mocap_index(self.mj_model, self.TABLE)
+        self._target_mocap = obj.mocap_index(self.mj_model, self.TARGET)
+        self._hands = np.array([self.mj_model.geom(g).id
+                                for g in self.robot.colliders["hands"]])
+        self._hand_sign = np.array([1.0 if "left" in g else -1.0
+                                    for g in self.robot.colliders["hands"]], np.float32)
+        self._box_geom = np.array([self.box.geom])
+        self.policy_layout = (
+            ("base_lin_vel", 3), ("base_ang_vel", 3), ("projected_gravity", 3),
+            ("joint_pos", n), ("joint_vel", n), ("last_action", n),
+            ("box_pos", 3), ("box_rot", 6), ("table", 3), ("target", 3),
+            ("phase", len(PHASES)), ("hands_contact", len(self._hands)),
+        )
+        self.critic_extra_layout = (
+            ("box_lin_vel", 3), ("box_ang_vel", 3), ("box_mass", 1), ("box_friction", 1),
+            ("feet_contact", feet), ("base_height", 1), ("difficulty", 1),
+        )
+        R.check_table(config.rewards, set(self._signal_names()), num_phases=len(PHASES))
+
+    # ----------------------------------------------------------------- scene
+
+    def add_to_scene(self, spec: mujoco.MjSpec) -> None:
+        lay = self.config.layout
+        obj.add_free_box(spec, self.BOX, lay.box_half_size, mass=float(np.mean(
+            lay.box_mass.full)))
+        obj.add_fixture_box(spec, self.TABLE, lay.table_half_xy)
+        obj.add_fixture_box(spec, self.TARGET, lay.table_half_xy, rgba=(0.3, 0.6, 0.35, 1.0))
+
+    def difficulty(self, stage: jax.Array) -> jax.Array:
+        return stage.astype(jnp.float32) / max(self.config.stages.num_stages - 1, 1)
+
+    def _draw(self, rng: jax.Array, span: Span, difficulty: jax.Array) -> jax.Array:
+        lo, hi = curriculum.lerp_range(span.easy, span.full, difficulty)
+        return jax.random.uniform(rng, (), minval=lo, maxval=hi)
+
+    def _scene_reset(self, rng: jax.Array, data: mjx.Data, sim: SimInfo,
+                     cur: dict[str, jax.Array]) -> tuple[mjx.Data, dict[str, jax.Array]]:
+        lay = self.config.layout
+        d = self.difficulty(cur["stage"])
+        keys = jax.random.split(rng, 10)
+        yaw = jmath.yaw_of(data.qpos[3:7])
+        heading = jnp.stack([jnp.cos(yaw), jnp.sin(yaw)])
+        left = jnp.stack([-jnp.sin(yaw), jnp.cos(yaw)])
+        base_xy = data.qpos[:2]
+        box_xy = (base_xy + self._draw(keys[0], lay.box_distance, d) * heading
+                  + self._draw(keys[1], lay.box_lateral, d) * left)
+        top = self._draw(keys[2], lay.table_height, d)
+        # The box lies 5 cm in from the table's near edge.
+        table_xy = box_xy + (lay.table_half_xy[0] - lay.box_half_size[0] - 0.05) * heading
+        bearing = self._draw(keys[3], lay.target_bearing, d) * jnp.where(
+            jax.random.bernoulli(keys[4]), 1.0, -1.0)
+        direction = jmath.rotate_z(jnp.concatenate([heading, jnp.zeros(1)]), bearing)[:2]
+        target_xy = box_xy + self._draw(keys[5], lay.target_distance, d) * direction
+        # A target whose table would cover the robot's start moves 1.5 m further out.
+        reach = math.hypot(*lay.table_half_xy) + 0.5
+        target_xy = jnp.where(jnp.linalg.norm(target_xy - base_xy) < reach,
+                              target_xy + 1.5 * direction, target_xy)
+        floor_share = curriculum.lerp_range(lay.target_floor_share.easy,
+                                            lay.target_floor_share.full, d)[1]
+        on_floor = jax.random.uniform(keys[6]) < floor_share
+        target_top = jnp.where(on_floor, 0.0, self._draw(keys[7], lay.table_height, d))
+        half_z = lay.box_half_size[2]
+        qpos = data.qpos
+        a = self.box.qpos_adr
+        qpos = qpos.at[a:a + 3].set(jnp.concatenate([box_xy, (top + half_z)[None]]))
+        qpos = qpos.at[a + 3:a + 7].set(jmath.yaw_quat(yaw))
+        quat = jmath.yaw_quat(yaw)
+        mocap_pos = data.mocap_pos.at[self._table_mocap].set(obj.fixture_mocap_pos(table_xy, top))
+        mocap_pos = mocap_pos.at[self._target_mocap].set(
+            obj.fixture_mocap_pos(target_xy, target_top))
+        mocap_quat = data.mocap_quat.at[self._table_mocap].set(quat).at[self._target_mocap].set(
+            quat)
+        scene = {
+            "table": jnp.concatenate([table_xy, top[None]]),
+            "target": jnp.concatenate([target_xy, (target_top + half_z)[None]]),
+            "target_top": target_top, "box_start_z": top + half_z, "table_yaw": yaw,
+            "box_mass": self._draw(keys[8], lay.box_mass, d),
+            "box_friction": self._draw(keys[9], lay.box_friction, d),
+        }
+        return data.replace(qpos=qpos, mocap_pos=mocap_pos, mocap_quat=mocap_quat), scene
+
+    def _task_model(self, model: mjx.Model, info: CarryInfo) -> mjx.Model:
+        box = self.box
+        base_mass = float(self.mj_model.body_mass[box.body])
+        scale = info.box_mass / base_mass
+        return model.replace(
+            body_mass=model.body_mass.at[box.body].set(info.box_mass),
+            body_inertia=model.body_inertia.at[box.body].set(
+                jnp.asarray(self.mj_model.body_inertia[box.body]) * scale),
+            geom_friction=model.geom_friction.at[box.geom, 0].set(info.box_friction))
+
+    # ----------------------------------------------------------------- curricula
+
+    def initial_curriculum(self, rng: jax.Array) -> dict[str, jax.Array]:
+        k_base, k_stage = jax.random.split(rng)
+        top = min(self.config.stages.max_init_stage, self.config.stages.num_stages - 1)
+        return {**super().initial_curriculum(k_base),
+                "stage": jax.random.randint(k_stage, (), 0, top + 1).astype(jnp.int32),
+                "success_rate": jnp.zeros(())}
+
+    def task_curriculum(self, info: CarryInfo) -> dict[str, jax.Array]:
+        return {"stage": info.stage, "success_rate": info.success_rate}
+
+    def next_curriculum(self, state: State, rng: jax.Array) -> dict[str, jax.Array]:
+        st = self.config.stages
+        info: CarryInfo = state.info["task"]
+        cur = self.curriculum_state(state)
+        cur["stage"], cur["success_rate"] = curriculum.stage(
+            info.stage, info.success_rate, info.succeeded, st.num_stages, st.alpha,
+            st.advance, st.retreat)
+        return cur
+
+    # ----------------------------------------------------------------- quantities
+
+    def _quantities(self, data: mjx.Data) -> dict[str, jax.Array]:
+        q = super()._quantities(data)
+        pos, rot = obj.object_pose(data.qpos, self.box)
+        v = self.box.qvel_adr
+        contact = data._impl.contact
+        tol = self.config.phase.contact_tolerance
+        q.update({
+            "box_pos": pos, "box_rot": rot,
+            "box_lin_vel": data.qvel[v:v + 3], "box_ang_vel": rot @ data.qvel[v + 3:v + 6],
+            "hands_pos": data.geom_xpos[self._hands],
+            "hands_contact": jnp.stack([obj.touching(contact, np.array([h]), self._box_geom, tol)
+                                        for h in self._hands]),
+            "base_pos": data.qpos[0:3],
+        })
+        return q
+
+    def _placed(self, q: dict[str, jax.Array], info: CarryInfo) -> jax.Array:
+        ph, half_z = self.config.phase, self.config.layout.box_half_size[2]
+        near = jnp.linalg.norm(q["box_pos"][:2] - info.target[:2]) < ph.place_tolerance
+        resting = jnp.abs(q["box_pos"][2] - half_z - info.target_top) < ph.rest_tolerance
+        slow = jnp.linalg.norm(q["box_lin_vel"]) < ph.rest_speed
+        return near & resting & slow
+
+    def _dropped(self, q: dict[str, jax.Array], info: CarryInfo) -> jax.Array:
+        half_z = self.config.layout.box_half_size[2]
+        on_floor = q["box_pos"][2] - half_z < self.config.phase.drop_height
+        return on_floor & ~self._placed(q, info)
+
+    def _in_table(self, q: dict[str, jax.Array], info: CarryInfo) -> jax.Array:
+        """The base inside a table's footprint (grown by the margin); a floor target is
+        walkable."""
+        hx, hy = self.config.layout.table_half_xy
+        margin = self.config.phase.table_margin
+
+        def inside(center: jax.Array, yaw: jax.Array) -> jax.Array:
+            local = jmath.rotate_z(q["base_pos"] - center, -yaw)
+            return (jnp.abs(local[0]) < hx + margin) & (jnp.abs(local[1]) < hy + margin)
+
+        on_target_table = info.target_top > 0.0
+        return (inside(info.table, info.table_yaw)
+                | (on_target_table & inside(info.target, info.table_yaw)))
+
+    # ----------------------------------------------------------------- reset and step
+
+    def _task_reset(self, rng: jax.Array, data: mjx.Data, q: dict[str, jax.Array],
+                    sim: SimInfo, cur: dict[str, jax.Array], scene: dict[str, jax.Array]
+                    ) -> tuple[CarryInfo, dict[str, jax.Array]]:
+        info = CarryInfo(
+            phase=jnp.zeros((), jnp.int32), max_phase=jnp.zeros((), jnp.int32),
+            stage=cur["stage"], success_rate=cur["success_rate"],
+            box_start_z=scene["box_start_z"], table=scene["table"], target=scene["target"],
+            target_top=scene["target_top"], table_yaw=scene["table_yaw"],
+            box_mass=scene["box_mass"],
+            box_friction=scene["box_friction"], succeeded=jnp.zeros((), bool),
+            dropped=jnp.zeros((), bool), success_time=-jnp.ones(()))
+        return info, self._observe(q, info, sim, sim.last_action, noise_key=None)
+
+    def _fell(self, q: dict[str, jax.Array], info: CarryInfo) -> jax.Array:
+        """The robot's own terminations: base too low, tilted, torso on the ground."""
+        cfg = self.config.termination
+        low = q["base_height"] < cfg.min_base_height
+        tilted = q["projected_gravity"][2] > -math.cos(cfg.max_tilt)
+        torso = (q["torso_lowest"] < 0.0) if cfg.torso_contact else jnp.zeros((), bool)
+        return low | tilted | torso
+
+    def _terminated(self, q: dict[str, jax.Array], info: CarryInfo) -> jax.Array:
+        done = self._placed(q, info) & (info.phase == PLACE)
+        return (self._fell(q, info) | done | self._dropped(q, info)
+                | self._in_table(q, info))
+
+    def _reached(self, q: dict[str, jax.Array], info: CarryInfo) -> jax.Array:
+        """[P] bool: the goal of each phase, measured now."""
+        ph = self.config.phase
+        both = jnp.all(q["hands_contact"])
+        return jnp.stack([
+            jnp.linalg.norm(q["base_pos"][:2] - q["box_pos"][:2]) < ph.reach_distance,
+            both,
+            both & (q["box_pos"][2] - info.box_start_z > ph.lift_height),
+            jnp.linalg.norm(q["box_pos"][:2] - info.target[:2]) < ph.near_target,
+            self._placed(q, info),
+        ])
+
+    def next_phase(self, q: dict[str, jax.Array], info: CarryInfo
+                   ) -> tuple[jax.Array, jax.Array]:
+        """(the phase after this step, whether the task succeeds on it): one phase on when
+        the current one's goal is reached, back to grasp when a hand lets go while lifting;
+        success when the place phase's goal (resting on the target) is reached."""
+        reached = self._reached(q, info)
+        lost = (info.phase == LIFT) & ~jnp.all(q["hands_contact"])
+        phase = phases.advance(info.phase, reached, jnp.where(lost, GRASP, -1))
+        success = (info.phase == PLACE) & reached[PLACE] & ~info.succeeded
+        return phase, success
+
+    def _task_step(self, state: State, data: mjx.Data, q: dict[str, jax.Array],
+                   action: jax.Array, sim: SimInfo, terminated: jax.Array, rng: jax.Array
+                   ) -> tuple[CarryInfo, dict[str, jax.Array], jax.Array, dict[str, jax.Array]]:
+        cfg = self.config
+        info: CarryInfo = state.info["task"]
+        phase, success = self.next_phase(q, info)
+        dropped = self._dropped(q, info) & ~info.dropped
+        t = (sim.step - sim.first_step).astype(jnp.float32) * cfg.ctrl_dt
+        info = info.replace(
+            phase=phase, max_phase=jnp.maximum(info.max_phase, phase),
+            succeeded=info.succeeded | success, dropped=info.dropped | dropped,
+            success_time=jnp.where(success, t, info.success_time))
+        signals = self._signals(q, info, action, sim.last_action, success, dropped,
+                                terminated & ~success)
+        values = R.evaluate(cfg.rewards, signals)
+        reward, weighted = R.aggregate(cfg.rewards, values, cfg.ctrl_dt, phase=info.phase)
+        ended = (terminated | (sim.step >= self.episode_steps)).astype(jnp.float32)
+        final = ended * (info.stage == cfg.stages.num_stages - 1)
+        fell = self._fell(q, info) & ~success
+        metrics = {f"reward/{k}": v for k, v in weighted.items()}
+        metrics.update({
+            "phase": info.phase.astype(jnp.float32), "stage": info.stage.astype(jnp.float32),
+            "success_rate": info.success_rate,
+            # "x@w" weighs metric x (the trainer logs sum(x w) / sum(w)): these are shares
+            # of the episodes that ended in an iteration, "final" those at the last stage.
+            "episode_success": info.succeeded.astype(jnp.float32), "episode_success@w": ended,
+            "episode_success_final": info.succeeded.astype(jnp.float32),
+            "episode_success_final@w": final,
+            "episode_drop": info.dropped.astype(jnp.float32), "episode_drop@w": ended,
+            "episode_fell": fell.astype(jnp.float32), "episode_fell@w": ended,
+            "episode_max_phase": info.max_phase.astype(jnp.float32),
+            "episode_max_phase@w": ended,
+            "box_to_target": jnp.linalg.norm(q["box_pos"][:2] - info.target[:2]),
+            "base_height": q["base_height"],
+        })
+        obs = self._observe(q, info, sim, action,
+                            noise_key=rng if cfg.noise.enabled else None)
+        return info, obs, reward, metrics
+
+    # ----------------------------------------------------------------- observations
+
+    def _goal_xy(self, q: dict[str, jax.Array], info: CarryInfo) -> jax.Array:
+        """Where the robot should be heading: the box until it is lifted, then the target."""
+        return jnp.where(info.phase >= CARRY, info.target[:2], q["box_pos"][:2])
+
+    def _observe(self, q: dict[str, jax.Array], info: CarryInfo, sim: SimInfo,
+                 last_action: jax.Array, noise_key: jax.Array | None) -> dict[str, jax.Array]:
+        rot, base = q["rot"], q["base_pos"]
+        parts = {
+            "base_lin_vel": q["base_lin_vel"], "base_ang_vel": q["base_ang_vel"],
+            "projected_gravity": q["projected_gravity"],
+            "joint_pos": q["joint_pos"] + sim.rand.joint_offset - self.default_pose,
+            "joint_vel": q["joint_vel"], "last_action": last_action,
+            "box_pos": obj.in_frame(q["box_pos"], base, rot),
+            "box_rot": obj.rot6(rot.T @ q["box_rot"]),
+            "table": obj.in_frame(info.table, base, rot),
+            "target": obj.in_frame(info.target, base, rot),
+            "phase": phases.one_hot(info.phase, len(PHASES)),
+            "hands_contact": q["hands_contact"].astype(jnp.float32),
+        }
+        clean = jnp.concatenate([parts[name] for name, _ in self.policy_layout])
+        noisy = clean
+        if noise_key is not None:
+            n = self.config.noise
+            scale = {"base_lin_vel": n.lin_vel, "base_ang_vel": n.ang_vel,
+                     "projected_gravity": n.gravity, "joint_pos": n.joint_pos,
+                     "joint_vel": n.joint_vel, "box_pos": self.config.object_noise,
+                     "table": self.config.object_noise, "target": self.config.object_noise}
+            amp = jnp.concatenate([jnp.full(size, scale.get(name, 0.0))
+                                   for name, size in self.policy_layout])
+            noisy = clean + amp * jax.random.uniform(noise_key, clean.shape, minval=-1, maxval=1)
+        extra = {
+            "box_lin_vel": rot.T @ q["box_lin_vel"], "box_ang_vel": rot.T @ q["box_ang_vel"],
+            "box_mass": info.box_mass[None], "box_friction": info.box_friction[None],
+            "feet_contact": q["feet_contact"].astype(jnp.float32),
+            "base_height": q["base_height"][None], "difficulty": self.difficulty(info.stage)[None],
+        }
+        critic = jnp.concatenate([clean] + [extra[name] for name, _ in self.critic_extra_layout])
+        return {"state": noisy, "privileged_state": critic}
+
+    # ----------------------------------------------------------------- rewards
+
+    def _signals(self, q: dict[str, jax.Array], info: CarryInfo, action: jax.Array,
+                 last_action: jax.Array, success: jax.Array, dropped: jax.Array,
+                 failed: jax.Array) -> dict[str, jax.Array]:
+        """The quantities reward terms read, under their argument names."""
+        box = q["box_pos"]
+        half_y = self.config.layout.box_half_size[1]
+        left = jnp.stack([-jnp.sin(q["yaw"]), jnp.cos(q["yaw"]), 0.0])
+        # Grip points: the middle of the box's two sides as the robot sees them, out by the
+        # hand shape's radius; the left hand's on the robot's left.
+        radius = float(self.mj_model.geom_size[self._hands[0], 0])
+        grips = box + (half_y + radius) * self._hand_sign[:, None] * left
+        away = q["base_pos"][:2] - box[:2]
+        away = away / jnp.maximum(jnp.linalg.norm(away), 1e-6)
+        signals = {
+            "base_xy": q["base_pos"][:2],
+            "stand_xy": box[:2] + 0.8 * self.config.phase.reach_distance * away,
+            "yaw": q["yaw"], "goal_xy": self._goal_xy(q, info),
+            "hands_pos": q["hands_pos"], "grips_pos": grips,
+            "hands_contact": q["hands_contact"],
+            "object_height_gain": box[2] - info.box_start_z,
+            "object_xy": box[:2], "target_xy": info.target[:2],
+            "object_pos": box, "target_pos": info.target,
+            "object_lin_vel": q["box_lin_vel"],
+            "success": success, "dropped": dropped,
+            "ang_vel": q["base_ang_vel"], "projected_gravity": q["projected_gravity"],
+            "action": action, "last_action": last_action,
+            "joint_pos": q["joint_pos"], "joint_acc": q["joint_acc"], "torque": q["torque"],
+            "lower": jnp.asarray(self.ids.soft_lower), "upper": jnp.asarray(self.ids.soft_upper),
+            "default_pos": self.default_pose, "foot_vel_xy": q["feet_vel"][:, :2],
+            "in_contact": q["feet_contact"], "terminated": failed,
+        }
+        signals.update({f"mask/{g}": m for g, m in self.masks.items()})
+        return signals
+
+    def _signal_names(self) -> list[str]:
+        fixed = ["base_xy", "stand_xy", "yaw", "goal_xy", "hands_pos", "grips_pos",
+                 "hands_contact", "object_height_gain", "object_xy", "target_xy", "object_pos",
+                 "target_pos", "object_lin_vel", "success", "dropped", "ang_vel",
+                 "projected_gravity", "action", "last_action", "joint_pos", "joint_acc",
+                 "torque", "lower", "upper", "default_pos", "foot_vel_xy", "in_contact",
+                 "terminated"]
+        return fixed + [f"mask/{g}" for g in self.masks]
+
+    def metric_names(self) -> list[str]:
+        return ([f"reward/{k}" for k, t in self.config.rewards.items() if t.weight != 0.0]
+                + ["phase", "stage", "success_rate", "episode_success", "episode_success@w",
+                   "episode_success_final", "episode_success_final@w", "episode_drop",
+                   "episode_drop@w", "episode_fell", "episode_fell@w", "episode_max_phase",
+                   "episode_max_phase@w", "box_to_target", "base_height"])
+
+    def export_meta(self) -> dict[str, Any]:
+        lay, term = self.config.layout, self.config.termination
+        return {
+            **super().export_meta(),
+            "task": "carry",
+            "phases": list(PHASES),
+            "box_half_size": list(lay.box_half_size),
+            "table_half_xy": list(lay.table_half_xy),
+            "termination": {"min_base_height": term.min_base_height, "max_tilt": term.max_tilt,
+                            "torso_contact": term.torso_contact},
+            "phase_rules": dataclasses.asdict(self.config.phase),
+        }

@@ -1,0 +1,227 @@
+"""Loco-manipulation machinery and g1_carry_box: the stage curriculum's rule, phase
+transitions, the new reward terms and phase gating by hand, the scene a reset draws, the
+object observation in the base frame by hand, phase goals and success/drop on hand-made
+states, and a short zero-action rollout."""
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from jaxloco.sim import objects as obj
+from jaxloco.tasks import curriculum, get_task, phases
+from jaxloco.tasks import rewards as R
+from jaxloco.tasks.carry import CARRY, GRASP, LIFT, PLACE, CarryTask
+from jaxloco.tasks.rewards import Term
+
+N = 2
+
+
+# ----------------------------------------------------------------- pure functions
+
+
+def test_stage_curriculum_rule():
+    stage = lambda s, r, ok: [float(x) for x in curriculum.stage(
+        jnp.int32(s), jnp.float32(r), jnp.bool_(ok), 5, 0.25, 0.6, 0.15)]
+    # rate 0.5 -> 0.625 after a success: above 0.6, up one stage, rate reset to 0.375
+    assert stage(1, 0.5, True) == [2, 0.375]
+    # rate 0.5 -> 0.375 after a failure: no move
+    assert stage(1, 0.5, False) == [1, 0.375]
+    # rate 0.18 -> 0.135 after a failure: below 0.15, down one stage
+    assert stage(3, 0.18, False) == [2, 0.375]
+    # never past the last stage or below the first; the rate then keeps running
+    assert stage(4, 0.9, True) == [4, pytest.approx(0.925)]
+    assert stage(0, 0.0, False) == [0, 0.0]
+    np.testing.assert_allclose(curriculum.lerp_range((1.0, 2.0), (1.0, 8.0), 0.5), [1.0, 5.0])
+
+
+def test_phase_advance():
+    reached = lambda *flags: jnp.array(flags)
+    adv = lambda p, r, back=None: int(phases.advance(jnp.int32(p), r, back))
+    r = reached(True, False, True, False, True)
+    assert adv(0, r) == 1      # approach reached -> grasp
+    assert adv(1, r) == 1      # grasp not reached: stays
+    assert adv(2, r) == 3      # one phase per step
+    assert adv(4, r) == 4      # the last phase's goal is success: no phase after it
+    assert adv(2, r, jnp.int32(1)) == 1   # fall back (a hand let go while lifting)
+    assert adv(2, r, jnp.int32(-1)) == 3  # -1: no fall-back
+    np.testing.assert_array_equal(phases.one_hot(jnp.int32(2), 5), [0, 0, 1, 0, 0])
+
+
+def test_new_reward_terms_by_hand():
+    p, t = jnp.array([1.0, 2.0, 0.5]), jnp.array([1.3, 1.6, 0.5])
+    assert float(R.point_to_target_exp(p, t, std=0.5)) == pytest.approx(math.exp(-0.25 / 0.25))
+    hands = jnp.array([[0.0, 0.2, 1.0], [0.0, -0.2, 1.0]])
+    grips = jnp.array([[0.0, 0.2, 1.0], [0.0, 0.0, 1.0]])
+    assert float(R.hands_to_grips_exp(hands, grips, std=0.2)) == pytest.approx(
+        (1 + math.exp(-1.0)) / 2)
+    # facing 90 degrees away from the target: cos = 0; at the target: 1
+    assert float(R.heading_to_target_cos(jnp.float32(math.pi / 2), jnp.zeros(2),
+                                         jnp.array([2.0, 0.0]))) == pytest.approx(0, abs=1e-6)
+    assert float(R.heading_to_target_cos(jnp.float32(1.0), jnp.zeros(2),
+                                         jnp.array([0.05, 0.0]))) == 1.0
+    assert float(R.both_hands_contact(jnp.array([True, True]))) == 1.0
+    assert float(R.both_hands_contact(jnp.array([True, False]))) == 0.0
+    assert float(R.object_lift_clipped(jnp.float32(0.05), lift_height=0.1)) == 0.5
+    assert float(R.object_lift_clipped(jnp.float32(-0.2))) == 0.0
+    assert float(R.object_lift_clipped(jnp.float32(0.3))) == 1.0
+    assert float(R.object_speed_l2(jnp.array([0.1, 0.2, 0.2]))) == pytest.approx(0.09)
+    assert float(R.task_success(jnp.bool_(True))) == 1.0
+    assert float(R.object_dropped(jnp.bool_(False))) == 0.0
+
+
+def test_phase_gating():
+    table = {"always": Term("task_success", 10.0),
+             "lift_only": Term("object_dropped", -2.0, phases=(2, 3))}
+    values = {"always": jnp.ones(3), "lift_only": jnp.ones(3)}
+    total, weighted = R.aggregate(table, values, 0.5, phase=jnp.array([0, 2, 3]))
+    np.testing.assert_allclose(weighted["lift_only"], [0.0, -1.0, -1.0])
+    np.testing.assert_allclose(total, [5.0, 4.0, 4.0])
+    with pytest.raises(ValueError, match="no phase was given"):
+        R.aggregate(table, values, 0.5)
+    with pytest.raises(ValueError, match="lift_only.phases \\(2, 3\\): this task has no phases"):
+        R.check_table(table)
+    with pytest.raises(ValueError, match="phases 0..1"):
+        R.check_table(table, num_phases=2)
+    R.check_table(table, num_phases=5)
+
+
+# ----------------------------------------------------------------- the env
+
+
+@pytest.fixture(scope="module")
+def carry_env():
+    return get_task("g1_carry_box").make()
+
+
+@pytest.fixture(scope="module")
+def carry_jit(carry_env):
+    return jax.jit(jax.vmap(carry_env.reset)), jax.jit(jax.vmap(carry_env.step))
+
+
+@pytest.fixture(scope="module")
+def carry_rollout(carry_env, carry_jit):
+    reset, step = carry_jit
+    states = [reset(jax.random.split(jax.random.PRNGKey(3), N))]
+    for _ in range(25):  # 0.5 s of zero actions
+        states.append(step(states[-1], jnp.zeros((N, carry_env.action_size))))
+    return states
+
+
+def test_needs_hand_colliders():
+    task = get_task("g1_carry_box")
+    config = task.config()
+    bare = dataclasses.replace(config, physics=dataclasses.replace(config.physics, colliders=()))
+    with pytest.raises(ValueError, match="colliders to include hands"):
+        task.make(bare)
+
+
+def test_scene_model(carry_env):
+    m = carry_env.mj_model
+    box, table = m.geom(CarryTask.BOX), m.geom(CarryTask.TABLE)
+    assert box.type[0] == mujoco.mjtGeom.mjGEOM_BOX
+    np.testing.assert_allclose(box.size, [0.15, 0.15, 0.1])
+    # who touches whom: box-ground, box-hands and box-table collide; table-robot does not
+    hands = [m.geom(n) for n in carry_env.robot.colliders["hands"]]
+    floor = m.geom("floor")
+    pairs = lambda a, b: bool((a.contype & b.conaffinity) | (b.contype & a.conaffinity))
+    assert pairs(box, floor) and pairs(box, table) and all(pairs(box, h) for h in hands)
+    assert not any(pairs(table, h) for h in hands)
+    assert m.body(CarryTask.TABLE).mocapid[0] >= 0
+
+
+def test_reset_layout_and_object_observation(carry_env, carry_rollout):
+    s = carry_rollout[0]
+    info, qpos = s.info["task"], np.asarray(s.pipeline_state.qpos)
+    a = carry_env.box.qpos_adr
+    for i in range(N):
+        base, box = qpos[i, :3], qpos[i, a:a + 3]
+        # stage 0: the box 0.5 m straight ahead, lying on a 0.8 m table
+        yaw = math.atan2(2 * (qpos[i, 3] * qpos[i, 6] + qpos[i, 4] * qpos[i, 5]),
+                         1 - 2 * (qpos[i, 5] ** 2 + qpos[i, 6] ** 2))
+        ahead = (box[:2] - base[:2]) @ np.array([math.cos(yaw), math.sin(yaw)])
+        assert ahead == pytest.approx(0.5, abs=1e-4)
+        assert box[2] == pytest.approx(0.9, abs=1e-5)
+        np.testing.assert_allclose(info.table[i, 2], 0.8, atol=1e-6)
+        # the observed box position is the box in the base frame, by hand
+        w, x, y, z = qpos[i, 3:7]
+        rot = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+        start = sum(n for name, n in carry_env.policy_layout[:6])
+        obs = np.asarray(s.obs["state"][i])
+        np.testing.assert_allclose(obs[start:start + 3], rot.T @ (box - base), atol=1e-5)
+        # and the box's orientation relative to the base: aligned with it at reset
+        np.testing.assert_allclose(obs[start + 3:start + 9], [1, 0, 0, 0, 1, 0], atol=1e-5)
+        # the target is 0.8-1.2 m from the box, beside the table, clear of the robot
+        d = np.linalg.norm(np.asarray(info.target[i, :2]) - box[:2])
+        assert 0.8 - 1e-4 <= d <= 1.2 + 1e-4
+        assert np.linalg.norm(np.asarray(info.target[i, :2]) - base[:2]) > 0.5
+    assert s.obs["state"].shape == (N, 118) and s.obs["privileged_state"].shape == (N, 130)
+
+
+def test_zero_action_rollout(carry_env, carry_rollout):
+    last = carry_rollout[-1]
+    assert all(bool(jnp.all(jnp.isfinite(s.obs["state"]))) for s in carry_rollout)
+    assert not np.any(np.asarray(last.done))
+    info = last.info["task"]
+    # the box lies still on the table (not dropped), and its mass is the drawn one
+    a = carry_env.box.qpos_adr
+    np.testing.assert_allclose(last.pipeline_state.qpos[:, a + 2], 0.9, atol=2e-3)
+    assert not np.any(np.asarray(info.dropped))
+    assert np.all((np.asarray(info.box_mass) >= 1.0) & (np.asarray(info.box_mass) <= 2.0))
+    model = carry_env._task_model(carry_env.mjx_model, jax.tree.map(lambda x: x[0], info))
+    assert float(model.body_mass[carry_env.box.body]) == pytest.approx(float(info.box_mass[0]))
+    # standing 0.5 m from the box: the approach phase is over
+    np.testing.assert_array_equal(np.asarray(info.phase), GRASP)
+    assert "reward/approach" in last.metrics and "stage" in last.metrics
+
+
+def _hand_made(carry_env, state, **changes):
+    """The first env's quantities and info, with the given quantities replaced."""
+    one = jax.tree.map(lambda x: x[0], state)
+    q = carry_env._quantities(one.pipeline_state)
+    q.update({k: jnp.asarray(v) for k, v in changes.items()})
+    return q, one.info["task"]
+
+
+def test_phase_goals_success_and_drop_on_hand_made_states(carry_env, carry_rollout):
+    s = carry_rollout[-1]
+    q, info = _hand_made(carry_env, s)
+    box = np.asarray(q["box_pos"])
+    # both hands on the box: grasp's goal; raised 6 cm too: lift's
+    q1, _ = _hand_made(carry_env, s, hands_contact=[True, True])
+    assert bool(carry_env._reached(q1, info)[GRASP]) and not bool(carry_env._reached(q1, info)[LIFT])
+    q2, _ = _hand_made(carry_env, s, hands_contact=[True, True], box_pos=box + [0, 0, 0.06])
+    assert bool(carry_env._reached(q2, info)[LIFT])
+    target = np.asarray(info.target)
+    # 0.2 m from the target: carry's goal, but not placed
+    q3, _ = _hand_made(carry_env, s, box_pos=target + [0.2, 0, 0.0])
+    reached = carry_env._reached(q3, info)
+    assert bool(reached[CARRY]) and not bool(reached[PLACE])
+    # resting on the target, still: placed (success in the place phase, which ends the episode)
+    q4, _ = _hand_made(carry_env, s, box_pos=target + [0.05, 0, 0.01],
+                       box_lin_vel=np.zeros(3))
+    assert bool(carry_env._reached(q4, info)[PLACE])
+    assert bool(carry_env._terminated(q4, info.replace(phase=jnp.int32(PLACE))))
+    assert not bool(carry_env._terminated(q4, info.replace(phase=jnp.int32(CARRY))))
+    # on the floor away from the target: dropped, and the episode ends
+    q5, _ = _hand_made(carry_env, s, box_pos=np.array([box[0], box[1], 0.1]))
+    assert bool(carry_env._dropped(q5, info)) and bool(carry_env._terminated(q5, info))
+    # the base inside the pick table's footprint ends it too
+    q6, _ = _hand_made(carry_env, s, base_pos=np.asarray(info.table))
+    assert bool(carry_env._in_table(q6, info)) and bool(carry_env._terminated(q6, info))
+    assert not bool(carry_env._terminated(q, info))
+
+
+def test_object_helpers():
+    rot = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # yaw 90 degrees
+    np.testing.assert_allclose(obj.in_frame(jnp.array([1.0, 2.0, 0.5]), jnp.array([1.0, 1.0, 0.0]),
+                                            jnp.asarray(rot)), [1.0, 0.0, 0.5], atol=1e-6)
+    np.testing.assert_allclose(obj.rot6(jnp.asarray(rot)), [0, 1, 0, -1, 0, 0])
+    np.testing.assert_allclose(obj.fixture_mocap_pos(jnp.array([1.0, 2.0]), jnp.float32(0.8)),
+                               [1.0, 2.0, 0.8 - obj.FIXTURE_DEPTH / 2])
