@@ -1,12 +1,13 @@
 """Run by tests/test_parallel.py in a fresh process with 4 host CPU devices.
 
-1. The same global batch on 1 and on 4 devices gives the same training: the minibatches are
-   drawn from the global batch (ppo.update), so with 2 minibatches per epoch every gradient
-   is over the same rows and only summation order differs. Episodes last 0.1 s (5 steps),
-   so they end inside every 4-step rollout and the auto-reset and episode statistics are
-   compared too.
-2. A checkpoint written by the 4-device run resumes on 1 device (whose program the
-   compilation cache already holds from step 1: the test's cost is the two compiles).
+A 4-device run of 4 iterations, and the same run stopped at its iteration-2 checkpoint and
+resumed on 1 device. So iterations 3 and 4 run on 1 device and on 4 from the same state, with
+the same global batch: the minibatches are drawn from the global batch (ppo.update), so with 2
+minibatches per epoch every gradient is over the same rows and only summation order differs.
+That one comparison shows both that 1 and 4 devices train alike and that a checkpoint from N
+devices resumes on M (2 compiles in all: the stopped run reuses the 4-device program from the
+test's compilation cache). Episodes last 0.1 s (5 steps), so they end inside every 4-step
+rollout and the auto-reset and episode statistics are compared too.
 Prints one JSON line of the largest differences and the fewest episodes ended in a row.
 """
 
@@ -56,26 +57,24 @@ def main(out: Path):
     assert jax.device_count() == 4, jax.devices()
     experiment.enable_compilation_cache()  # the test's own cache: "half" reuses d4's compile
     base = cfglib.override(experiment.default_config("h1_flat"), TINY)
-    runs = {}
-    for devices in (1, 4):
-        cfg = cfglib.override(base, [f"run.devices={devices}", "ppo.num_iterations=4"])
-        runs[devices] = out / f"d{devices}"
-        experiment.run(cfg, runs[devices], quiet=True)
-    # 4-device checkpoint at iteration 2, resumed on 1 device to iteration 4.
+    d4 = out / "d4"
+    experiment.run(cfglib.override(base, ["run.devices=4", "ppo.num_iterations=4"]), d4,
+                   quiet=True)
+    # The same run's iteration-2 checkpoint, resumed on 1 device to iteration 4.
     half = out / "half"
-    cfg = cfglib.override(base, ["run.devices=4", "ppo.num_iterations=2"])
-    experiment.run(cfg, half, quiet=True)
+    experiment.run(cfglib.override(base, ["run.devices=4", "ppo.num_iterations=2"]), half,
+                   quiet=True)
     cfg = cfglib.override(experiment.load_config(half), ["run.devices=1", "ppo.num_iterations=4"])
     experiment.run(cfg, half, resume=True, quiet=True)
-    d14, key14 = max_diff(rows(runs[1]), rows(runs[4]))
-    d42, key42 = max_diff(rows(runs[4]), rows(half))
+    a, b = rows(d4), rows(half)
+    same_start, _ = max_diff(a[:2], b[:2])
+    diff, key = max_diff(a[2:], b[2:])
     result = {
-        "rel_metric_diff_1_vs_4": d14, "worst_metric_1_vs_4": key14,
-        "weight_diff_1_vs_4": weights_diff(runs[1] / "policy.npz", runs[4] / "policy.npz"),
-        "rel_metric_diff_4_vs_4to1": d42, "worst_metric_4_vs_4to1": key42,
-        "weight_diff_4_vs_4to1": weights_diff(runs[4] / "policy.npz", half / "policy.npz"),
-        "iterations_resumed": [r["iteration"] for r in rows(half)],
-        "fewest_episodes_ended": min(r["episode/count"] for run in (runs[1], runs[4], half)
+        "rel_metric_diff_first_two": same_start,
+        "rel_metric_diff_1_vs_4": diff, "worst_metric_1_vs_4": key,
+        "weight_diff_1_vs_4": weights_diff(d4 / "policy.npz", half / "policy.npz"),
+        "iterations_resumed": [r["iteration"] for r in b],
+        "fewest_episodes_ended": min(r["episode/count"] for run in (d4, half)
                                      for r in rows(run)),
     }
     print(json.dumps(result))
