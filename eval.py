@@ -162,6 +162,9 @@ def _episodes(args, task, policy, path, name) -> int:
     config = man.eval_config(task.config(), noise=args.noise)
     if args.seconds:
         config = dataclasses.replace(config, episode_length_s=args.seconds)
+    env = task.make(config)
+    if not _check_policy(policy, env, path, name):
+        return 2
     if args.backend == "mujoco":
         from jaxloco.evaluation.sim2sim import evaluate_native_episodes
 
@@ -169,13 +172,10 @@ def _episodes(args, task, policy, path, name) -> int:
         print(f"sim-to-sim: {path} in native MuJoCo (stock {policy.meta['robot']} model and the "
               f"task's objects), {episodes} episodes of up to {config.episode_length_s:.0f} s")
         report, scene = evaluate_native_episodes(
-            policy, task.make(config), episodes, seed=args.seed,
+            policy, env, episodes, seed=args.seed,
             record=args.video_episodes if args.video else 0)
         device = "cpu (native MuJoCo)"
     else:
-        env = task.make(config)
-        if not _check_policy(policy, env, path, name):
-            return 2
         gpu = jax.default_backend() == "gpu"
         episodes = args.episodes or (4096 if gpu else 4)
         print(f"evaluating {path} on {name}: {episodes} episodes of up to "

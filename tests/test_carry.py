@@ -157,9 +157,9 @@ def test_reset_layout_and_object_observation(carry_env, carry_rollout):
         np.testing.assert_allclose(obs[start:start + 3], rot.T @ (box - base), atol=1e-5)
         # and the box's orientation relative to the base: aligned with it at reset
         np.testing.assert_allclose(obs[start + 3:start + 9], [1, 0, 0, 0, 1, 0], atol=1e-5)
-        # the target is 0.8-1.2 m from the box, beside the table, clear of the robot
+        # the target is 1.0-1.4 m from the box, beside the table, clear of the robot
         d = np.linalg.norm(np.asarray(info.target[i, :2]) - box[:2])
-        assert 0.8 - 1e-4 <= d <= 1.2 + 1e-4
+        assert 1.0 - 1e-4 <= d <= 1.4 + 1e-4
         assert np.linalg.norm(np.asarray(info.target[i, :2]) - base[:2]) > 0.5
     assert s.obs["state"].shape == (N, 118) and s.obs["privileged_state"].shape == (N, 130)
 
@@ -212,6 +212,18 @@ def test_phase_goals_success_and_drop_on_hand_made_states(carry_env, carry_rollo
     # on the floor away from the target: dropped, and the episode ends
     q5, _ = _hand_made(carry_env, s, box_pos=np.array([box[0], box[1], 0.1]))
     assert bool(carry_env._dropped(q5, info)) and bool(carry_env._terminated(q5, info))
+    # a floor target: set down on its patch, 0.2 m off its centre, the box is neither placed
+    # nor dropped; on the floor 1 m away it is dropped, also when it lies on its side (centre
+    # 0.15 m up: the lowest corner is what counts)
+    floor = info.replace(target=jnp.asarray([target[0], target[1], 0.1]), target_top=jnp.float32(0))
+    on_patch = np.array([target[0], target[1], 0.1]) + np.asarray(
+        [0.2 * math.cos(float(info.table_yaw)), 0.2 * math.sin(float(info.table_yaw)), 0.0])
+    q7, _ = _hand_made(carry_env, s, box_pos=on_patch, box_lin_vel=np.zeros(3))
+    assert not bool(carry_env._dropped(q7, floor)) and not bool(carry_env._placed(q7, floor))
+    side = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])  # 90 degrees about x
+    away = np.array([target[0] + 1.0, target[1] + 1.0, 0.15])
+    q8, _ = _hand_made(carry_env, s, box_pos=away, box_rot=side)
+    assert bool(carry_env._dropped(q8, floor))
     # the base inside the pick table's footprint ends it too
     q6, _ = _hand_made(carry_env, s, base_pos=np.asarray(info.table))
     assert bool(carry_env._in_table(q6, info)) and bool(carry_env._terminated(q6, info))

@@ -322,14 +322,27 @@ def format_stairs(report: dict) -> str:
 def native_task_model(env) -> mujoco.MjModel:
     """The robot's stock scene (every collision shape) with ``env``'s objects added, made to
     collide fully: in native MuJoCo the tables also block the robot (in the MJX training
-    model they touch only the objects, and the task ends an episode that walks into one)."""
+    model they touch only the objects, and the task ends an episode that walks into one).
+    The stock G1 has no hand collision shape (its rubber hands are visual), so the training
+    model's hand shapes (``Robot.colliders["hands"]``, added by the robot's ``prepare``)
+    collide here too, with everything."""
     from jaxloco.sim import objects
 
     spec = stock_spec(env.robot.name)
+    if env.robot.prepare is not None:
+        env.robot.prepare(spec)  # names the stock shapes; adds shapes that collide with nothing
+    hands = set(env.robot.colliders.get("hands", ()))
     env.add_to_scene(spec)
+    tol = env.config.phase.contact_tolerance
     for geom in spec.geoms:
-        if (geom.contype, geom.conaffinity) == objects.FIXTURE_BITS:
+        if geom.name in hands:
+            geom.contype, geom.conaffinity = 1, 1
+        elif (geom.contype, geom.conaffinity) == objects.FIXTURE_BITS:
             geom.contype, geom.conaffinity = 3, 1
+        elif geom.contype == objects.BODY_CONTYPE:  # back to the stock model's own rule
+            geom.contype, geom.conaffinity = 0, 0
+        if geom.name == env.BOX:  # contacts within the touch tolerance, inactive until they touch
+            geom.margin = geom.gap = tol
     return spec.compile()
 
 
@@ -356,7 +369,9 @@ def evaluate_native_episodes(policy: NumpyPolicy, env, episodes: int, seed: int 
     bq, bv = int(box_joint.qposadr[0]), int(box_joint.dofadr[0])
     box_geom = model.geom(env.BOX).id
     box_body = model.body(env.BOX).id
-    hand_bodies = [model.body(f"{side}_wrist_yaw_link").id for side in ("left", "right")]
+    box_inertia = model.body_inertia[box_body].copy() / model.body_mass[box_body]
+    # Each hand touches the box through any collision shape of its body.
+    hand_bodies = [model.geom(n).bodyid[0] for n in env.robot.colliders["hands"]]
     hand_geoms = [np.flatnonzero(model.geom_bodyid == b) for b in hand_bodies]
     stage = env.config.stages.num_stages - 1
     tol = env.config.phase.contact_tolerance
@@ -384,6 +399,7 @@ def evaluate_native_episodes(policy: NumpyPolicy, env, episodes: int, seed: int 
         d.mocap_pos[:] = np.asarray(s.pipeline_state.mocap_pos)
         d.mocap_quat[:] = np.asarray(s.pipeline_state.mocap_quat)
         model.body_mass[box_body] = float(info.box_mass)
+        model.body_inertia[box_body] = box_inertia * float(info.box_mass)
         model.geom_friction[box_geom, 0] = float(info.box_friction)
         mujoco.mj_forward(model, d)
         sim.last_action[:] = 0.0
@@ -406,8 +422,8 @@ def evaluate_native_episodes(policy: NumpyPolicy, env, episodes: int, seed: int 
                 "torso_lowest": -1.0 if sim.torso_on_ground() else 1.0,
             }
 
+        q = quantities()
         for t in range(steps):
-            q = quantities()
             info = info.replace(phase=phase)
             obs = env._observe(q, info, no_offset, jnp.asarray(sim.last_action), None)
             action = policy.act(np.asarray(obs["state"]))

@@ -146,15 +146,31 @@ class Transition:
     done: jax.Array
 
 
-def _mean_metrics(metrics: dict[str, jax.Array]) -> dict[str, jax.Array]:
-    """Batch means of per-env metrics; a metric "x" with a weight "x@w" is averaged as
-    sum(x * w) / sum(w) (e.g. the mean terrain level of the envs on one terrain type)."""
-    out = {}
+def _step_metrics(metrics: dict[str, jax.Array]) -> dict[str, dict[str, jax.Array]]:
+    """One step's per-env metrics reduced over the batch: "mean" holds each metric's batch
+    mean; a metric "x" with a weight "x@w" (e.g. the terrain level of the envs on one terrain
+    type, or the success of the episodes that ended) gets sum(x * w) and sum(w) instead, so
+    that the iteration's value is the ratio of their sums over every step and device
+    (``_weighted_means``), not a mean of per-step ratios: steps where no weight falls would
+    count as zeros."""
+    out = {"mean": {}, "num": {}, "den": {}}
     for k, v in metrics.items():
         if k.endswith("@w"):
             continue
         w = metrics.get(k + "@w")
-        out[k] = jnp.mean(v) if w is None else jnp.sum(v * w) / jnp.maximum(jnp.sum(w), 1e-6)
+        if w is None:
+            out["mean"][k] = jnp.mean(v)
+        else:
+            out["num"][k], out["den"][k] = jnp.sum(v * w), jnp.sum(w)
+    return out
+
+
+def _weighted_means(steps: dict[str, dict[str, jax.Array]], pmean, psum
+                    ) -> dict[str, jax.Array]:
+    """The iteration's value of each metric from ``_step_metrics`` stacked over the steps."""
+    out = {k: pmean(jnp.mean(v)) for k, v in steps["mean"].items()}
+    for k, num in steps["num"].items():
+        out[k] = psum(jnp.sum(num)) / jnp.maximum(psum(jnp.sum(steps["den"][k])), 1e-6)
     return out
 
 
@@ -331,7 +347,7 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
             keep = 1.0 - done
             episode = EpisodeStats(ret=ret * keep, length=length * keep,
                                    terms={k: v * keep for k, v in terms.items()})
-            step_metrics = _mean_metrics({k: v for k, v in nxt.metrics.items()
+            step_metrics = _step_metrics({k: v for k, v in nxt.metrics.items()
                                           if not k.startswith("reward/")})
             tr = Transition(obs=obs, critic_obs=critic_obs, action=action, log_prob=log_prob,
                             mean=mean, value=value, next_value=next_value, reward=nxt.reward,
@@ -429,8 +445,9 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
             "rollout/reward": jnp.mean(traj.reward),
         })
         metrics.update({f"episode/{k}": v / count for k, v in finished["terms"].items()})
-        metrics.update({f"rollout/{k}": jnp.mean(v) for k, v in step_metrics.items()})
+        rollout_metrics = _weighted_means(step_metrics, pmean, psum)  # already reduced
         metrics = jax.tree.map(pmean, metrics)  # identical on every device
+        metrics.update({f"rollout/{k}": v for k, v in rollout_metrics.items()})
         ts = TrainState(params=params, opt_state=opt_state, policy_norm=policy_norm,
                         critic_norm=critic_norm, env_state=env_state, episode=episode, rng=rng,
                         lr=lr, iteration=ts.iteration + 1)

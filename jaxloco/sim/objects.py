@@ -4,14 +4,18 @@ them on, with MJX-friendly primitive collision shapes, and what the task reads o
 Who collides with whom is set by contype/conaffinity bits (MuJoCo collides two geoms when
 ``contype_a & conaffinity_b`` or ``contype_b & conaffinity_a``):
 
-========  =======  ===========  ===================================================
-geom      contype  conaffinity  touches
-========  =======  ===========  ===================================================
-ground       1          0       the robot's colliders, free objects
-robot        0          1       the ground, free objects (never itself, never fixtures)
-object       1          3       the ground, the robot's colliders, fixtures, objects
-fixture      2          0       free objects only
-========  =======  ===========  ===================================================
+=============  =======  ===========  ============================================
+geom           contype  conaffinity  touches
+=============  =======  ===========  ============================================
+ground            1          0       the robot's colliders, free objects
+robot             0          1       the ground, free objects (never itself, fixtures)
+robot body        4          0       free objects only (``collide_with_objects``)
+object            1          7       the ground, the robot's shapes, fixtures, objects
+fixture           2          0       free objects only
+=============  =======  ===========  ============================================
+
+A free object's friction wins over that of whatever it touches (its geom priority is 2, the
+robot's feet have 1), so that randomising it changes every contact it makes.
 
 A fixture is a mocap body, so each env places its own (``data.mocap_pos``) at every reset:
 a table is a tall box sunk into the floor until its top is at the episode's table height
@@ -31,8 +35,9 @@ import numpy as np
 
 from jaxloco import math as jmath
 
-OBJECT_BITS = (1, 3)
+OBJECT_BITS = (1, 7)
 FIXTURE_BITS = (2, 0)
+BODY_CONTYPE = 4
 FIXTURE_DEPTH = 1.0
 """Height of a fixture's box, m: a table top can be anywhere from the floor to this high."""
 
@@ -46,8 +51,22 @@ def add_free_box(spec: mujoco.MjSpec, name: str, half_size: tuple[float, float, 
     body.add_freejoint(name=name)
     contype, conaffinity = OBJECT_BITS
     body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=list(half_size), mass=mass,
-                  contype=contype, conaffinity=conaffinity, condim=3,
+                  contype=contype, conaffinity=conaffinity, condim=3, priority=2,
                   friction=[friction, 0.005, 0.0001], rgba=list(rgba))
+
+
+def collide_with_objects(spec: mujoco.MjSpec, body: str) -> list[str]:
+    """Let the primitive shapes of a robot body (its torso, say) block free objects, and only
+    them (not the ground: a torso on the ground is a termination, not a contact). Returns
+    their names."""
+    primitives = (mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_CAPSULE,
+                  mujoco.mjtGeom.mjGEOM_SPHERE)
+    names = []
+    for geom in spec.geoms:
+        if geom.parent.name == body and geom.type in primitives:
+            geom.contype, geom.conaffinity = BODY_CONTYPE, 0
+            names.append(geom.name)
+    return names
 
 
 def add_fixture_box(spec: mujoco.MjSpec, name: str, half_xy: tuple[float, float],
@@ -90,6 +109,11 @@ def mocap_index(model: mujoco.MjModel, name: str) -> int:
     if index < 0:
         raise ValueError(f"body {name} is not a mocap body")
     return index
+
+
+def box_lowest_z(pos: jax.Array, rot: jax.Array, half_size) -> jax.Array:
+    """Lowest world z of a box (centre ``pos``, rotation ``rot``): on any face or edge."""
+    return pos[2] - jnp.sum(jnp.abs(rot[2, :]) * jnp.asarray(half_size))
 
 
 def object_pose(qpos: jax.Array, ids: FreeObjectIds) -> tuple[jax.Array, jax.Array]:

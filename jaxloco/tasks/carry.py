@@ -75,7 +75,7 @@ class LayoutConfig:
     """Box centre sideways of the robot's heading, m."""
     table_height: Span = Span((0.8, 0.8), (0.7, 0.9))
     """Pick table top (and a target table's top), m."""
-    target_distance: Span = Span((0.8, 1.2), (2.0, 5.0))
+    target_distance: Span = Span((1.0, 1.4), (2.0, 5.0))
     """Box to target, in xy, m."""
     target_bearing: Span = Span((1.4, 1.8), (1.2, math.pi))
     """|Angle| from the robot's heading of the direction box -> target (0: beyond the
@@ -135,7 +135,7 @@ def carry_rewards() -> dict[str, Term]:
         "lift": Term("object_lift_clipped", 2.0, {"lift_height": 0.1}, phases=(l, c)),
         "carry": Term("point_to_target_exp", 2.0, {"std": 2.0},
                       inputs={"point": "object_xy", "target": "target_xy"}, phases=(c, p)),
-        "place": Term("point_to_target_exp", 3.0, {"std": 0.2},
+        "place": Term("point_to_target_exp", 3.0, {"std": 0.5},
                       inputs={"point": "object_pos", "target": "target_pos"}, phases=(p,)),
         "object_speed": Term("object_speed_l2", -0.1, phases=(l, c, p)),
         "success": Term("task_success", 1000.0),
@@ -234,6 +234,8 @@ class CarryTask(RobotEnv):
             lay.box_mass.full)))
         obj.add_fixture_box(spec, self.TABLE, lay.table_half_xy)
         obj.add_fixture_box(spec, self.TARGET, lay.table_half_xy, rgba=(0.3, 0.6, 0.35, 1.0))
+        # The torso's shapes block the box (the arms and legs do not, in the training model).
+        obj.collide_with_objects(spec, self.robot.torso_body)
 
     def difficulty(self, stage: jax.Array) -> jax.Array:
         return stage.astype(jnp.float32) / max(self.config.stages.num_stages - 1, 1)
@@ -260,13 +262,15 @@ class CarryTask(RobotEnv):
             jax.random.bernoulli(keys[4]), 1.0, -1.0)
         direction = jmath.rotate_z(jnp.concatenate([heading, jnp.zeros(1)]), bearing)[:2]
         target_xy = box_xy + self._draw(keys[5], lay.target_distance, d) * direction
-        # A target whose table would cover the robot's start moves 1.5 m further out.
-        reach = math.hypot(*lay.table_half_xy) + 0.5
-        target_xy = jnp.where(jnp.linalg.norm(target_xy - base_xy) < reach,
-                              target_xy + 1.5 * direction, target_xy)
         floor_share = curriculum.lerp_range(lay.target_floor_share.easy,
                                             lay.target_floor_share.full, d)[1]
         on_floor = jax.random.uniform(keys[6]) < floor_share
+        # A target table that would stand within 0.3 m of the robot's start moves 1.5 m
+        # further out (a floor target can be walked on).
+        local = jmath.rotate_z(base_xy - target_xy, -yaw)
+        covers = ((jnp.abs(local[0]) < lay.table_half_xy[0] + 0.3)
+                  & (jnp.abs(local[1]) < lay.table_half_xy[1] + 0.3))
+        target_xy = jnp.where(covers & ~on_floor, target_xy + 1.5 * direction, target_xy)
         target_top = jnp.where(on_floor, 0.0, self._draw(keys[7], lay.table_height, d))
         half_z = lay.box_half_size[2]
         qpos = data.qpos
@@ -337,17 +341,26 @@ class CarryTask(RobotEnv):
         })
         return q
 
+    def _box_bottom(self, q: dict[str, jax.Array]) -> jax.Array:
+        return obj.box_lowest_z(q["box_pos"], q["box_rot"], self.config.layout.box_half_size)
+
     def _placed(self, q: dict[str, jax.Array], info: CarryInfo) -> jax.Array:
-        ph, half_z = self.config.phase, self.config.layout.box_half_size[2]
+        """The box rests on the target (on any face): near its centre, its lowest point at
+        the target's top, nearly still."""
+        ph = self.config.phase
         near = jnp.linalg.norm(q["box_pos"][:2] - info.target[:2]) < ph.place_tolerance
-        resting = jnp.abs(q["box_pos"][2] - half_z - info.target_top) < ph.rest_tolerance
+        resting = jnp.abs(self._box_bottom(q) - info.target_top) < ph.rest_tolerance
         slow = jnp.linalg.norm(q["box_lin_vel"]) < ph.rest_speed
         return near & resting & slow
 
     def _dropped(self, q: dict[str, jax.Array], info: CarryInfo) -> jax.Array:
-        half_z = self.config.layout.box_half_size[2]
-        on_floor = q["box_pos"][2] - half_z < self.config.phase.drop_height
-        return on_floor & ~self._placed(q, info)
+        """The box on the floor, outside a floor target's patch (a box set down on the patch
+        but not yet placed is not dropped; a table target has no patch on the floor)."""
+        on_floor = self._box_bottom(q) < self.config.phase.drop_height
+        hx, hy = self.config.layout.table_half_xy
+        local = jmath.rotate_z(q["box_pos"] - info.target, -info.table_yaw)
+        on_patch = (info.target_top <= 0.0) & (jnp.abs(local[0]) < hx) & (jnp.abs(local[1]) < hy)
+        return on_floor & ~on_patch & ~self._placed(q, info)
 
     def _in_table(self, q: dict[str, jax.Array], info: CarryInfo) -> jax.Array:
         """The base inside a table's footprint (grown by the margin); a floor target is
