@@ -86,3 +86,24 @@ def test_normalizer_matches_numpy():
     np.testing.assert_allclose(norm.mean, both.mean(0), rtol=1e-5)
     np.testing.assert_allclose(norm.var, both.var(0), rtol=1e-4)
     np.testing.assert_allclose(norm.count, 80)
+
+
+def test_weighted_metrics_are_ratios_of_sums_over_the_unroll():
+    import jax
+
+    from jaxloco.learning.ppo import _step_metrics, _weighted_means
+
+    # Two steps of 3 envs: an episode ends (weight 1) only at step 0 (env 0, a success) and at
+    # step 1 (envs 1 and 2, one success): 2 of 3 ended episodes succeeded.
+    steps = [{"success": jnp.array([1.0, 0.0, 0.0]), "success@w": jnp.array([1.0, 0.0, 0.0]),
+              "height": jnp.array([1.0, 2.0, 3.0])},
+             {"success": jnp.array([0.0, 1.0, 0.0]), "success@w": jnp.array([0.0, 1.0, 1.0]),
+              "height": jnp.array([3.0, 4.0, 5.0])}]
+    stacked = jax.tree.map(lambda *x: jnp.stack(x), *[_step_metrics(s) for s in steps])
+    out = _weighted_means(stacked, lambda x: x, lambda x: x)
+    np.testing.assert_allclose(out["success"], 2 / 3)  # a mean of per-step ratios: 0.75
+    np.testing.assert_allclose(out["height"], 3.0)
+    assert "success@w" not in out
+    # no weight anywhere: 0, not NaN
+    none = jax.tree.map(lambda x: x * 0, stacked)
+    assert float(_weighted_means(none, lambda x: x, lambda x: x)["success"]) == 0.0
