@@ -4,18 +4,18 @@ target 2-5 m away (a second table or the floor) and puts it down (``jaxloco.task
 The box is 0.3 x 0.3 x 0.2 m, U(1, 8) kg, on a 0.7-0.9 m table 1-2 m ahead at the full
 stage; each env starts at stage 0 (a light box within reach, a target beside the table) and
 moves up by its running success rate. The G1 grasps with Menagerie's hand capsules
-(``g1.xml`` has no fingers): the ``hands`` collider set is on. Per-episode randomisation as
-on g1_rough, with gentler pushes (a robot holding a box). Whole-body policy, all 29 joints;
+(``g1.xml`` has no fingers): the ``hands`` collider set is on. The locomotion-quality terms are
+the G1 velocity table's. Per-episode randomisation as on g1_rough, with gentler pushes (a robot holding a box). Whole-body policy, all 29 joints;
 the critic sees the box's velocity, mass and friction.
 """
 
 from __future__ import annotations
 
-from envs.g1_rough import G1_TERMINATION
+from envs.g1_rough import G1_TERMINATION, isaac_g1_rewards
 from jaxloco.sim.randomization import RandomizationConfig
 from jaxloco.sim.robot import PhysicsConfig
 from jaxloco.tasks import TaskSpec, register
-from jaxloco.tasks.carry import CarryConfig, CarryTask
+from jaxloco.tasks.carry import CarryConfig, CarryTask, carry_rewards
 
 
 def default_config() -> CarryConfig:
@@ -23,6 +23,9 @@ def default_config() -> CarryConfig:
         robot="g1",
         physics=PhysicsConfig(colliders=("hands",), joint_frictionloss=0.1),
         termination=G1_TERMINATION,
+        # the locomotion-quality rows of the G1 velocity table (torques on the legs,
+        # hip/knee accelerations, feet_slide and hip deviation -0.1)
+        rewards=carry_rewards(isaac_g1_rewards()),
         episode_length_s=30.0,
         randomization_enabled=True,
         randomization=RandomizationConfig(added_base_mass=(-3.0, 3.0),

@@ -44,7 +44,8 @@ from jaxloco.sim.env import RobotEnv, SimConfig, SimInfo
 from jaxloco.tasks import curriculum, phases
 from jaxloco.tasks import rewards as R
 from jaxloco.tasks.rewards import Term
-from jaxloco.tasks.velocity import NoiseConfig, TerminationConfig
+from jaxloco.tasks.velocity import (NoiseConfig, TerminationConfig, fell,
+                                    isaac_humanoid_rewards)
 
 PHASES = ("approach", "grasp", "lift", "carry", "place")
 APPROACH, GRASP, LIFT, CARRY, PLACE = range(len(PHASES))
@@ -121,10 +122,19 @@ class PhaseConfig:
     """A hand touches the box when their contact distance is below this, m."""
 
 
-def carry_rewards() -> dict[str, Term]:
-    """The phase terms (gated to their phases) and the locomotion-quality terms (all
-    phases). Weights are per second (times dt per step, as every jaxloco table)."""
+# The locomotion-quality rows a carry task keeps from a velocity reward table (the rest of that
+# table is about tracking a command, which this task does not have).
+LOCOMOTION_TERMS = ("ang_vel_xy_l2", "flat_orientation_l2", "action_rate_l2", "dof_acc_l2",
+                    "dof_torques_l2", "dof_pos_limits", "feet_slide", "joint_deviation_hip",
+                    "joint_deviation_torso", "termination_penalty")
+
+
+def carry_rewards(locomotion: dict[str, Term] | None = None) -> dict[str, Term]:
+    """The phase terms (gated to their phases) and the locomotion-quality rows of a velocity
+    reward table (default Isaac Lab's humanoid one; a robot's task file passes its own), in
+    every phase. Weights are per second (times dt per step, as every jaxloco table)."""
     a, g, l, c, p = range(len(PHASES))
+    loco = locomotion if locomotion is not None else isaac_humanoid_rewards()
     return {
         "approach": Term("point_to_target_exp", 1.0, {"std": 0.5},
                          inputs={"point": "base_xy", "target": "stand_xy"}, phases=(a,)),
@@ -140,19 +150,7 @@ def carry_rewards() -> dict[str, Term]:
         "object_speed": Term("object_speed_l2", -0.1, phases=(l, c, p)),
         "success": Term("task_success", 1000.0),
         "drop": Term("object_dropped", -500.0),
-        # Locomotion quality, from the G1 velocity table.
-        "ang_vel_xy_l2": Term("ang_vel_xy_l2", -0.05),
-        "flat_orientation_l2": Term("flat_orientation_l2", -1.0),
-        "action_rate_l2": Term("action_rate_l2", -0.005),
-        "dof_acc_l2": Term("dof_acc_l2", -1.25e-7, inputs={"mask": "mask/hips_knees"}),
-        "dof_torques_l2": Term("dof_torques_l2", -1.5e-7, inputs={"mask": "mask/legs"}),
-        "dof_pos_limits": Term("dof_pos_limits", -1.0, inputs={"mask": "mask/all"}),
-        "feet_slide": Term("feet_slide", -0.1),
-        "joint_deviation_hip": Term("joint_deviation_l1", -0.1,
-                                    inputs={"mask": "mask/hip_yaw_roll"}),
-        "joint_deviation_torso": Term("joint_deviation_l1", -0.1,
-                                      inputs={"mask": "mask/torso"}),
-        "termination_penalty": Term("termination_penalty", -200.0),
+        **{k: loco[k] for k in LOCOMOTION_TERMS},
     }
 
 
@@ -393,11 +391,7 @@ class CarryTask(RobotEnv):
 
     def _fell(self, q: dict[str, jax.Array], info: CarryInfo) -> jax.Array:
         """The robot's own terminations: base too low, tilted, torso on the ground."""
-        cfg = self.config.termination
-        low = q["base_height"] < cfg.min_base_height
-        tilted = q["projected_gravity"][2] > -math.cos(cfg.max_tilt)
-        torso = (q["torso_lowest"] < 0.0) if cfg.torso_contact else jnp.zeros((), bool)
-        return low | tilted | torso
+        return fell(q, self.config.termination)
 
     def _terminated(self, q: dict[str, jax.Array], info: CarryInfo) -> jax.Array:
         done = self._placed(q, info) & (info.phase == PLACE)
@@ -445,7 +439,7 @@ class CarryTask(RobotEnv):
         reward, weighted = R.aggregate(cfg.rewards, values, cfg.ctrl_dt, phase=info.phase)
         ended = (terminated | (sim.step >= self.episode_steps)).astype(jnp.float32)
         final = ended * (info.stage == cfg.stages.num_stages - 1)
-        fell = self._fell(q, info) & ~success
+        fallen = self._fell(q, info) & ~success
         metrics = {f"reward/{k}": v for k, v in weighted.items()}
         metrics.update({
             "phase": info.phase.astype(jnp.float32), "stage": info.stage.astype(jnp.float32),
@@ -456,7 +450,7 @@ class CarryTask(RobotEnv):
             "episode_success_final": info.succeeded.astype(jnp.float32),
             "episode_success_final@w": final,
             "episode_drop": info.dropped.astype(jnp.float32), "episode_drop@w": ended,
-            "episode_fell": fell.astype(jnp.float32), "episode_fell@w": ended,
+            "episode_fell": fallen.astype(jnp.float32), "episode_fell@w": ended,
             "episode_max_phase": info.max_phase.astype(jnp.float32),
             "episode_max_phase@w": ended,
             "box_to_target": jnp.linalg.norm(q["box_pos"][:2] - info.target[:2]),

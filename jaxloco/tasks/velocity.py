@@ -95,6 +95,15 @@ class TerminationConfig:
     """Terminate when any torso collision shape reaches the ground."""
 
 
+def fell(q: dict[str, jax.Array], cfg: TerminationConfig) -> jax.Array:
+    """The robot's own terminations, from the env's quantities: base too low, tilted too
+    far, or a torso shape on the ground."""
+    low = q["base_height"] < cfg.min_base_height
+    tilted = q["projected_gravity"][2] > -math.cos(cfg.max_tilt)
+    torso = (q["torso_lowest"] < 0.0) if cfg.torso_contact else jnp.zeros((), bool)
+    return low | tilted | torso
+
+
 @dataclasses.dataclass(frozen=True)
 class CurriculumConfig:
     """Terrain-level and command curricula, applied per env at its reset."""
@@ -220,11 +229,7 @@ class VelocityTask(RobotEnv):
         return info, self._observe(data, q, info, sim, sim.last_action, noise_key=None)
 
     def _terminated(self, q: dict[str, jax.Array], info: VelocityInfo) -> jax.Array:
-        cfg = self.config.termination
-        low = q["base_height"] < cfg.min_base_height
-        tilted = q["projected_gravity"][2] > -math.cos(cfg.max_tilt)
-        torso = (q["torso_lowest"] < 0.0) if cfg.torso_contact else jnp.zeros((), bool)
-        return low | tilted | torso
+        return fell(q, self.config.termination)
 
     def _task_step(self, state: State, data: mjx.Data, q: dict[str, jax.Array],
                    action: jax.Array, sim: SimInfo, terminated: jax.Array, rng: jax.Array
