@@ -4,6 +4,8 @@
 
 --policy takes a policy.npz or a run directory (its policy.npz). Prints a table per command
 and writes JSON with tracking errors, fall rate, episode length, distance and reward sums.
+A loco-manipulation task (g1_carry_box) is evaluated by episode outcomes instead: success,
+time to success, drops, falls and the phase reached, overall and per box-mass bin.
 """
 
 from __future__ import annotations
