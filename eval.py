@@ -22,7 +22,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--env", default=None, help="task (default: the one the policy names)")
     parser.add_argument("--policy", type=Path, required=True, help="policy.npz or a run dir")
     parser.add_argument("--episodes", type=int, default=None,
-                        help="episodes per command (default 64 on GPU, 2 on CPU)")
+                        help="episodes per command (default 64 on GPU, 2 on CPU); for a "
+                        "manipulation task, episodes in all (default 4096 on GPU, 4 on CPU, "
+                        "4 with --backend mujoco)")
     parser.add_argument("--seconds", type=float, default=None,
                         help="episode length (default: the env's, 20 s)")
     parser.add_argument("--noise", action="store_true", help="keep observation noise on")
