@@ -15,9 +15,10 @@ MILESTONES: dict[str, tuple[Callable[[Row], bool], bool]] = {
     # name: (test of one iteration's metrics, whether it is an episode statistic)
     "fall_rate<=0.02": (lambda r: r["episode/fall_rate"] <= 0.02, True),
     "lin_vel_error<0.2": (lambda r: r.get("rollout/lin_vel_error", 1e9) < 0.2, False),
-    # loco-manipulation: the share of episodes at the last curriculum stage that succeeded
-    "success_final>=0.5": (lambda r: r.get("rollout/episode_success_final", 0) >= 0.5, False),
-    "success_final>=0.8": (lambda r: r.get("rollout/episode_success_final", 0) >= 0.8, False),
+    # loco-manipulation: the share of the episodes ended at the last curriculum stage that
+    # succeeded (checked only in iterations where enough episodes ended, at any stage)
+    "success_final>=0.5": (lambda r: r.get("rollout/episode_success_final", 0) >= 0.5, True),
+    "success_final>=0.8": (lambda r: r.get("rollout/episode_success_final", 0) >= 0.8, True),
 }
 
 
