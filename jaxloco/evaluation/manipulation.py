@@ -41,13 +41,9 @@ def evaluate_episodes(env: Any, policy: NumpyPolicy, episodes: int, seed: int = 
     n = episodes
     recorded = jnp.arange(min(record, n))
 
-    def reset(key):
-        cur = {**env.initial_curriculum(key), "stage": jnp.int32(stage)}
-        return env.reset_with_curriculum(key, cur)
-
     @jax.jit
     def run(rng):
-        state = jax.vmap(reset)(jax.random.split(rng, n))
+        state = jax.vmap(lambda key: env.reset_at_stage(key, stage))(jax.random.split(rng, n))
         zeros = jnp.zeros(n)
         acc = {"alive": jnp.ones(n), "steps": zeros, "terminated": zeros}
 

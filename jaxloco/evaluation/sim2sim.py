@@ -376,10 +376,7 @@ def evaluate_native_episodes(policy: NumpyPolicy, env, episodes: int, seed: int 
     stage = env.config.stages.num_stages - 1
     tol = env.config.phase.contact_tolerance
 
-    @jax.jit
-    def draw(key):
-        return env.reset_with_curriculum(key, {**env.initial_curriculum(key),
-                                               "stage": jnp.int32(stage)})
+    draw = jax.jit(lambda key: env.reset_at_stage(key, stage))
 
     steps = env.episode_steps
     out = {k: np.zeros(episodes) for k in ("steps", "terminated", "succeeded", "dropped",

@@ -92,7 +92,6 @@ class FreeObjectIds:
     geom: int
     qpos_adr: int   # 7 entries: position, quaternion (w, x, y, z)
     qvel_adr: int   # 6 entries: linear (world), angular (body frame)
-    half_size: np.ndarray
 
 
 def free_object_ids(model: mujoco.MjModel, name: str) -> FreeObjectIds:
@@ -100,8 +99,7 @@ def free_object_ids(model: mujoco.MjModel, name: str) -> FreeObjectIds:
     if joint.type[0] != mujoco.mjtJoint.mjJNT_FREE:
         raise ValueError(f"object {name}: its joint is not a free joint")
     return FreeObjectIds(body=model.body(name).id, geom=model.geom(name).id,
-                         qpos_adr=int(joint.qposadr[0]), qvel_adr=int(joint.dofadr[0]),
-                         half_size=np.asarray(model.geom(name).size, np.float32))
+                         qpos_adr=int(joint.qposadr[0]), qvel_adr=int(joint.dofadr[0]))
 
 
 def mocap_index(model: mujoco.MjModel, name: str) -> int:

@@ -45,7 +45,8 @@ from jaxloco.tasks import curriculum, phases
 from jaxloco.tasks import rewards as R
 from jaxloco.tasks.rewards import Term
 from jaxloco.tasks.velocity import (NoiseConfig, TerminationConfig, fell,
-                                    isaac_humanoid_rewards)
+                                    isaac_humanoid_rewards, proprioception,
+                                    proprioception_noise, with_noise)
 
 PHASES = ("approach", "grasp", "lift", "carry", "place")
 APPROACH, GRASP, LIFT, CARRY, PLACE = range(len(PHASES))
@@ -265,17 +266,15 @@ class CarryTask(RobotEnv):
         on_floor = jax.random.uniform(keys[6]) < floor_share
         # A target table that would stand within 0.3 m of the robot's start moves 1.5 m
         # further out (a floor target can be walked on).
-        local = jmath.rotate_z(base_xy - target_xy, -yaw)
-        covers = ((jnp.abs(local[0]) < lay.table_half_xy[0] + 0.3)
-                  & (jnp.abs(local[1]) < lay.table_half_xy[1] + 0.3))
+        covers = self._in_footprint(base_xy, target_xy, yaw, 0.3)
         target_xy = jnp.where(covers & ~on_floor, target_xy + 1.5 * direction, target_xy)
         target_top = jnp.where(on_floor, 0.0, self._draw(keys[7], lay.table_height, d))
         half_z = lay.box_half_size[2]
         qpos = data.qpos
         a = self.box.qpos_adr
         qpos = qpos.at[a:a + 3].set(jnp.concatenate([box_xy, (top + half_z)[None]]))
-        qpos = qpos.at[a + 3:a + 7].set(jmath.yaw_quat(yaw))
         quat = jmath.yaw_quat(yaw)
+        qpos = qpos.at[a + 3:a + 7].set(quat)
         mocap_pos = data.mocap_pos.at[self._table_mocap].set(obj.fixture_mocap_pos(table_xy, top))
         mocap_pos = mocap_pos.at[self._target_mocap].set(
             obj.fixture_mocap_pos(target_xy, target_top))
@@ -309,6 +308,12 @@ class CarryTask(RobotEnv):
                 "stage": jax.random.randint(k_stage, (), 0, top + 1).astype(jnp.int32),
                 "success_rate": jnp.zeros(())}
 
+    def reset_at_stage(self, rng: jax.Array, stage: int) -> State:
+        """A fresh episode at curriculum ``stage`` (evaluation: the last one is the full
+        randomisation range)."""
+        return self.reset_with_curriculum(rng, {**self.initial_curriculum(rng),
+                                                "stage": jnp.int32(stage)})
+
     def task_curriculum(self, info: CarryInfo) -> dict[str, jax.Array]:
         return {"stage": info.stage, "success_rate": info.success_rate}
 
@@ -339,6 +344,13 @@ class CarryTask(RobotEnv):
         })
         return q
 
+    def _in_footprint(self, point: jax.Array, center: jax.Array, yaw: jax.Array,
+                      margin: float) -> jax.Array:
+        """A point inside a table's footprint (centre, yaw), grown by ``margin`` (xy only)."""
+        hx, hy = self.config.layout.table_half_xy
+        local = jmath.rotate_z(point[:2] - center[:2], -yaw)
+        return (jnp.abs(local[0]) < hx + margin) & (jnp.abs(local[1]) < hy + margin)
+
     def _box_bottom(self, q: dict[str, jax.Array]) -> jax.Array:
         return obj.box_lowest_z(q["box_pos"], q["box_rot"], self.config.layout.box_half_size)
 
@@ -355,24 +367,17 @@ class CarryTask(RobotEnv):
         """The box on the floor, outside a floor target's patch (a box set down on the patch
         but not yet placed is not dropped; a table target has no patch on the floor)."""
         on_floor = self._box_bottom(q) < self.config.phase.drop_height
-        hx, hy = self.config.layout.table_half_xy
-        local = jmath.rotate_z(q["box_pos"] - info.target, -info.table_yaw)
-        on_patch = (info.target_top <= 0.0) & (jnp.abs(local[0]) < hx) & (jnp.abs(local[1]) < hy)
+        on_patch = (info.target_top <= 0.0) & self._in_footprint(
+            q["box_pos"], info.target, info.table_yaw, 0.0)
         return on_floor & ~on_patch & ~self._placed(q, info)
 
     def _in_table(self, q: dict[str, jax.Array], info: CarryInfo) -> jax.Array:
         """The base inside a table's footprint (grown by the margin); a floor target is
         walkable."""
-        hx, hy = self.config.layout.table_half_xy
         margin = self.config.phase.table_margin
-
-        def inside(center: jax.Array, yaw: jax.Array) -> jax.Array:
-            local = jmath.rotate_z(q["base_pos"] - center, -yaw)
-            return (jnp.abs(local[0]) < hx + margin) & (jnp.abs(local[1]) < hy + margin)
-
-        on_target_table = info.target_top > 0.0
-        return (inside(info.table, info.table_yaw)
-                | (on_target_table & inside(info.target, info.table_yaw)))
+        inside = lambda center: self._in_footprint(q["base_pos"], center, info.table_yaw,
+                                                   margin)  # noqa: E731
+        return inside(info.table) | ((info.target_top > 0.0) & inside(info.target))
 
     # ----------------------------------------------------------------- reset and step
 
@@ -470,10 +475,7 @@ class CarryTask(RobotEnv):
                  last_action: jax.Array, noise_key: jax.Array | None) -> dict[str, jax.Array]:
         rot, base = q["rot"], q["base_pos"]
         parts = {
-            "base_lin_vel": q["base_lin_vel"], "base_ang_vel": q["base_ang_vel"],
-            "projected_gravity": q["projected_gravity"],
-            "joint_pos": q["joint_pos"] + sim.rand.joint_offset - self.default_pose,
-            "joint_vel": q["joint_vel"], "last_action": last_action,
+            **proprioception(q, sim.rand.joint_offset, self.default_pose, last_action),
             "box_pos": obj.in_frame(q["box_pos"], base, rot),
             "box_rot": obj.rot6(rot.T @ q["box_rot"]),
             "table": obj.in_frame(info.table, base, rot),
@@ -484,14 +486,10 @@ class CarryTask(RobotEnv):
         clean = jnp.concatenate([parts[name] for name, _ in self.policy_layout])
         noisy = clean
         if noise_key is not None:
-            n = self.config.noise
-            scale = {"base_lin_vel": n.lin_vel, "base_ang_vel": n.ang_vel,
-                     "projected_gravity": n.gravity, "joint_pos": n.joint_pos,
-                     "joint_vel": n.joint_vel, "box_pos": self.config.object_noise,
-                     "table": self.config.object_noise, "target": self.config.object_noise}
-            amp = jnp.concatenate([jnp.full(size, scale.get(name, 0.0))
-                                   for name, size in self.policy_layout])
-            noisy = clean + amp * jax.random.uniform(noise_key, clean.shape, minval=-1, maxval=1)
+            placed = self.config.object_noise
+            scale = {**proprioception_noise(self.config.noise), "box_pos": placed,
+                     "table": placed, "target": placed}
+            noisy = with_noise(clean, self.policy_layout, scale, noise_key)
         extra = {
             "box_lin_vel": rot.T @ q["box_lin_vel"], "box_ang_vel": rot.T @ q["box_ang_vel"],
             "box_mass": info.box_mass[None], "box_friction": info.box_friction[None],

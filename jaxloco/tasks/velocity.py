@@ -59,6 +59,33 @@ class NoiseConfig:
     joint_vel: float = 1.5
 
 
+def proprioception(q: dict[str, jax.Array], joint_offset: jax.Array, default_pose: jax.Array,
+                   last_action: jax.Array) -> dict[str, jax.Array]:
+    """The robot's own observation parts, by name: base velocities and gravity in the base
+    frame, joint positions (measured, encoder offset included) relative to the default pose,
+    joint velocities and the last action."""
+    return {
+        "base_lin_vel": q["base_lin_vel"], "base_ang_vel": q["base_ang_vel"],
+        "projected_gravity": q["projected_gravity"],
+        "joint_pos": q["joint_pos"] + joint_offset - default_pose,
+        "joint_vel": q["joint_vel"], "last_action": last_action,
+    }
+
+
+def proprioception_noise(noise: NoiseConfig) -> dict[str, float]:
+    """NoiseConfig's amplitudes under the names of ``proprioception``'s parts."""
+    return {"base_lin_vel": noise.lin_vel, "base_ang_vel": noise.ang_vel,
+            "projected_gravity": noise.gravity, "joint_pos": noise.joint_pos,
+            "joint_vel": noise.joint_vel}
+
+
+def with_noise(clean: jax.Array, layout: tuple[tuple[str, int], ...], scale: dict[str, float],
+               key: jax.Array) -> jax.Array:
+    """clean + U(-a, a) per entry, a the amplitude of its part in ``scale`` (0 if absent)."""
+    amp = jnp.concatenate([jnp.full(size, scale.get(name, 0.0)) for name, size in layout])
+    return clean + amp * jax.random.uniform(key, clean.shape, minval=-1, maxval=1)
+
+
 def isaac_humanoid_rewards() -> dict[str, Term]:
     """Isaac Lab's H1 rough velocity reward table (REFERENCE.md section 1), on the joint
     groups hip_yaw_roll, arms, torso and ankles of the robot description."""
@@ -301,12 +328,8 @@ class VelocityTask(RobotEnv):
                  sim: SimInfo, last_action: jax.Array, noise_key: jax.Array | None
                  ) -> dict[str, jax.Array]:
         """Policy (noisy) and critic (clean + privileged) observations; q from _quantities."""
-        parts = {
-            "base_lin_vel": q["base_lin_vel"], "base_ang_vel": q["base_ang_vel"],
-            "projected_gravity": q["projected_gravity"], "command": info.command,
-            "joint_pos": q["joint_pos"] + sim.rand.joint_offset - self.default_pose,
-            "joint_vel": q["joint_vel"], "last_action": last_action,
-        }
+        parts = {**proprioception(q, sim.rand.joint_offset, self.default_pose, last_action),
+                 "command": info.command}
         hs = self.config.height_scan
         if hs.enabled:
             points = data.qpos[:2] + jmath.rotate_z(self._scan, q["yaw"])
@@ -314,13 +337,8 @@ class VelocityTask(RobotEnv):
         clean = jnp.concatenate([parts[name] for name, _ in self.policy_layout])
         noisy = clean
         if noise_key is not None:
-            n = self.config.noise
-            scale = {"base_lin_vel": n.lin_vel, "base_ang_vel": n.ang_vel,
-                     "projected_gravity": n.gravity, "joint_pos": n.joint_pos,
-                     "joint_vel": n.joint_vel, "height_scan": hs.noise}
-            amp = jnp.concatenate([jnp.full(size, scale.get(name, 0.0))
-                                   for name, size in self.policy_layout])
-            noisy = clean + amp * jax.random.uniform(noise_key, clean.shape, minval=-1, maxval=1)
+            scale = {**proprioception_noise(self.config.noise), "height_scan": hs.noise}
+            noisy = with_noise(clean, self.policy_layout, scale, noise_key)
         if hs.enabled:  # Isaac Lab clips the (noisy) scan
             start = sum(n for name, n in self.policy_layout[:-1])
             noisy = noisy.at[start:].set(jnp.clip(noisy[start:], -hs.clip, hs.clip))
