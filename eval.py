@@ -163,14 +163,17 @@ def _episodes(args, task, policy, path, name) -> int:
         print(f"error: {name} is evaluated by episodes: --command, --levels, --terrain-types "
               "and --scene do not apply", file=sys.stderr)
         return 2
-    config = man.eval_config(task.config(), noise=args.noise)
+    from jaxloco.tasks.manipulation import with_hierarchy_of
+
+    # a hierarchical policy file runs with the walker it embeds
+    config = with_hierarchy_of(man.eval_config(task.config(), noise=args.noise), policy, path)
     if args.seconds:
         config = dataclasses.replace(config, episode_length_s=args.seconds)
     env = task.make(config)
     if not _check_policy(policy, env, path, name):
         return 2
     if args.backend == "mujoco":
-        from jaxloco.evaluation.sim2sim import evaluate_native_episodes
+        from jaxloco.evaluation.native_episodes import evaluate_native_episodes
 
         episodes = args.episodes or 4
         print(f"sim-to-sim: {path} in native MuJoCo (stock {policy.meta['robot']} model and the "

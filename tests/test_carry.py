@@ -237,3 +237,30 @@ def test_object_helpers():
     np.testing.assert_allclose(obj.rot6(jnp.asarray(rot)), [0, 1, 0, -1, 0, 0])
     np.testing.assert_allclose(obj.fixture_mocap_pos(jnp.array([1.0, 2.0]), jnp.float32(0.8)),
                                [1.0, 2.0, 0.8 - obj.FIXTURE_DEPTH / 2])
+
+
+def test_native_episodes_run_the_tasks_rules(tmp_path):
+    """Two short native episodes of a near-zero policy on the stock G1 with the box and the
+    tables: the box lies on its table as the MJX reset put it (no drop), and the robot, 1-2 m
+    from it at the last stage, has not reached it."""
+    from jaxloco.deployment.export import export_policy
+    from jaxloco.deployment.numpy_policy import NumpyPolicy
+    from jaxloco.evaluation.native_episodes import evaluate_native_episodes
+    from jaxloco.learning import networks as nn
+    from jaxloco.learning.normalizer import Normalizer
+
+    task = get_task("g1_carry_box")
+    env = task.make(dataclasses.replace(task.config(), episode_length_s=0.3))
+    size = env.observation_size["state"][0]
+    params = {"actor": nn.mlp_init(jax.random.PRNGKey(0), (size, 16, 29), 0.01),
+              "log_std": jnp.zeros(29)}
+    policy = NumpyPolicy.load(export_policy(tmp_path / "p.npz", params,
+                                            Normalizer.create(size), env, "g1_carry_box"))
+    report, scene = evaluate_native_episodes(policy, env, 2, seed=2, record=2)
+    overall = report["overall"]
+    assert overall["episodes"] == 2 and overall["timeout_rate"] == 1.0
+    assert overall["dropped_rate"] == 0.0 and overall["reached"]["grasp"] == 0.0
+    a = env.box.qpos_adr
+    for traj in report["qpos"]:   # the box still on a table top of the last stage (0.7-0.9 m)
+        assert 0.8 - 1e-3 <= traj[-1][a + 2] <= 1.0 + 1e-3
+    assert report["bin"] == "box kg" and len(report["per_bin"]) == 4

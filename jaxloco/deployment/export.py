@@ -33,6 +33,7 @@ def export_policy(path: str | Path, params: dict[str, Any], policy_norm: Any, en
         arrays["obs_mean"] = np.zeros(size, np.float32)
         arrays["obs_var"] = np.ones(size, np.float32) - 1e-8
     arrays["log_std"] = np.asarray(params["log_std"], np.float32)
+    arrays.update(env.export_arrays())  # a hierarchical task's walker
     meta = {
         "format_version": FORMAT_VERSION,
         "env": env_name,

@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxloco.deployment.frozen import jax_policy
 from jaxloco.deployment.numpy_policy import NumpyPolicy
 from jaxloco.evaluation.tiles import (TileSelectionError, column_types,  # noqa: F401
                                       terrain_columns, tile_placement)
@@ -56,22 +57,6 @@ def eval_env_config(env_config: Any, noise: bool = False) -> Any:
                                    resample_time=1e9, standing_share=0.0)
     obs_noise = dataclasses.replace(env_config.noise, enabled=noise)
     return dataclasses.replace(env_config, commands=commands, noise=obs_noise)
-
-
-def jax_policy(policy: NumpyPolicy):
-    """The numpy policy's exact function, in JAX, for the vmapped rollout."""
-    weights = [(jnp.asarray(w), jnp.asarray(b)) for w, b in policy.weights]
-    mean, std, clip = jnp.asarray(policy.obs_mean), jnp.asarray(policy.obs_std), policy.obs_clip
-
-    def act(obs: jax.Array) -> jax.Array:
-        x = jnp.clip((obs - mean) / std, -clip, clip)
-        for i, (w, b) in enumerate(weights):
-            x = x @ w + b
-            if i < len(weights) - 1:
-                x = jax.nn.elu(x)
-        return x
-
-    return act
 
 
 def evaluate(env: Any, policy: NumpyPolicy, commands: np.ndarray, episodes_per_command: int,

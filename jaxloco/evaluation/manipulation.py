@@ -1,10 +1,12 @@
-"""Vmapped evaluation of a multi-phase loco-manipulation task (``jaxloco.tasks.carry``).
+"""Vmapped evaluation of a multi-phase loco-manipulation task (``jaxloco.tasks.manipulation``:
+carry a box, push a cart).
 
 Every env runs one episode at the last curriculum stage (the full randomisation range), with
 deterministic actions and no observation noise, until it succeeds, fails or times out.
-Reported overall and per box-mass bin: success rate, time to success, drops, falls (base
-height, tilt, torso contact), walks into a table, time-outs, and how far the episodes got
-(the share that reached each phase).
+Reported overall and per bin of the task's ``BIN`` quantity (box or cart mass): success rate,
+time to success, each of the task's ``FAILURES`` (a drop, a fall, walking into a table or the
+cart...; an episode counts under the first that applies), time-outs, and how far the
+episodes got (the share that reached each phase).
 """
 
 from __future__ import annotations
@@ -17,10 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxloco.deployment.numpy_policy import NumpyPolicy
-from jaxloco.evaluation.evaluate import jax_policy
-
-MASS_BINS = (1.0, 2.75, 4.5, 6.25, 8.0)
-
+from jaxloco.deployment.frozen import jax_policy
 
 def eval_config(config: Any, noise: bool = False) -> Any:
     """The task config with (by default) no observation noise."""
@@ -60,17 +59,16 @@ def evaluate_episodes(env: Any, policy: NumpyPolicy, episodes: int, seed: int = 
         (state, acc), traj = jax.lax.scan(body, (state, acc), None, length=steps)
         data, info = state.pipeline_state, state.info["task"]
         q = jax.vmap(env._quantities)(data)
-        fell = jax.vmap(lambda qq, ii: env._fell(qq, ii))(q, info)
-        into_table = jax.vmap(env._in_table)(q, info)
+        failures = jax.vmap(env.failures)(q, info)
         out = {"steps": acc["steps"], "terminated": acc["terminated"],
-               "succeeded": info.succeeded, "dropped": info.dropped, "fell": fell,
-               "into_table": into_table, "max_phase": info.max_phase,
-               "success_time": info.success_time, "box_mass": info.box_mass,
+               "succeeded": info.succeeded, "max_phase": info.max_phase,
+               "success_time": info.success_time, "bin": getattr(info, env.BIN[0]),
+               **{f"failed/{k}": v for k, v in failures.items()},
                "mocap_pos": data.mocap_pos[recorded], "mocap_quat": data.mocap_quat[recorded]}
         return out, traj
 
     out, traj = jax.tree.map(np.asarray, run(jax.random.PRNGKey(seed)))
-    report = summarize(out, env.dt, len(env.PHASE_NAMES), env.PHASE_NAMES)
+    report = summarize(out, env.dt, env.PHASE_NAMES, env.FAILURES, env.BIN[1:])
     report["stage"] = stage
     if record:
         report["qpos"] = [traj[: max(int(out["steps"][i]), 1), i] for i in range(len(recorded))]
@@ -79,13 +77,18 @@ def evaluate_episodes(env: Any, policy: NumpyPolicy, episodes: int, seed: int = 
     return report
 
 
-def summarize(out: dict[str, np.ndarray], dt: float, num_phases: int,
-              phase_names: tuple[str, ...]) -> dict[str, Any]:
-    """Overall and per-mass-bin outcomes from per-episode arrays (numpy only)."""
+def summarize(out: dict[str, np.ndarray], dt: float, phase_names: tuple[str, ...],
+              failures: tuple[str, ...], binning: tuple[str, tuple[float, ...]]
+              ) -> dict[str, Any]:
+    """Overall and per-bin outcomes from per-episode arrays (numpy only): ``failed/NAME``
+    for each of ``failures`` (an episode counts under the first that applies, and not at
+    all when it succeeded), ``bin`` the quantity binned by ``binning`` (label, edges)."""
     succeeded = out["succeeded"].astype(bool)
-    dropped = out["dropped"].astype(bool) & ~succeeded
-    fell = out["fell"].astype(bool) & ~succeeded & ~dropped
-    table = out["into_table"].astype(bool) & ~succeeded & ~dropped & ~fell
+    counted = succeeded.copy()
+    failed = {}
+    for name in failures:
+        failed[name] = out[f"failed/{name}"].astype(bool) & ~counted
+        counted |= failed[name]
     ended = out["terminated"] > 0
 
     def block(sel: np.ndarray) -> dict[str, Any]:
@@ -98,37 +101,38 @@ def summarize(out: dict[str, np.ndarray], dt: float, num_phases: int,
             "success_rate": float(ok.mean()),
             "time_to_success_s": (float(out["success_time"][sel][ok].mean()) if ok.any()
                                   else None),
-            "drop_rate": float(dropped[sel].mean()),
-            "fall_rate": float(fell[sel].mean()),
-            "into_table_rate": float(table[sel].mean()),
+            **{f"{name}_rate": float(failed[name][sel].mean()) for name in failures},
             "timeout_rate": float((~ended[sel]).mean()),
             "episode_length_s": float(out["steps"][sel].mean() * dt),
             "reached": {name: float((out["max_phase"][sel] >= p).mean())
-                        for p, name in enumerate(phase_names[:num_phases])},
+                        for p, name in enumerate(phase_names)},
         }
 
-    mass = out["box_mass"]
-    bins = []
-    for lo, hi in zip(MASS_BINS[:-1], MASS_BINS[1:]):
-        sel = (mass >= lo) & ((mass < hi) | (hi == MASS_BINS[-1]))
-        bins.append({"mass_kg": [lo, hi], **block(sel)})
-    return {"overall": block(np.ones_like(succeeded)), "per_mass": bins}
+    label, edges = binning
+    value, bins = out["bin"], []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        sel = (value >= lo) & ((value < hi) | (hi == edges[-1]))
+        bins.append({"range": [lo, hi], **block(sel)})
+    return {"overall": block(np.ones_like(succeeded)), "bin": label, "per_bin": bins,
+            "failures": list(failures)}
 
 
 def format_table(report: dict[str, Any]) -> str:
-    head = (f"{'box kg':>11} | {'episodes':>8} {'success':>8} {'t succ s':>8} {'drops':>6} "
-            f"{'falls':>6} {'table':>6} {'t-outs':>6}")
+    failures = report["failures"]
+    names = [f[:8] for f in failures]
+    head = (f"{report['bin']:>11} | {'episodes':>8} {'success':>8} {'t succ s':>8} "
+            + " ".join(f"{n:>8}" for n in names) + f" {'t-outs':>8}")
     lines = [head, "-" * len(head)]
-    rows = [(f"{r['mass_kg'][0]:.2f}-{r['mass_kg'][1]:.2f}", r) for r in report["per_mass"]]
+    rows = [(f"{r['range'][0]:.2f}-{r['range'][1]:.2f}", r) for r in report["per_bin"]]
     for label, r in rows + [("all", report["overall"])]:
         if not r["episodes"]:
             lines.append(f"{label:>11} | {0:8d}")
             continue
         t = r["time_to_success_s"]
         lines.append(f"{label:>11} | {r['episodes']:8d} {r['success_rate']:8.1%} "
-                     f"{(f'{t:.1f}' if t is not None else '-'):>8} {r['drop_rate']:6.1%} "
-                     f"{r['fall_rate']:6.1%} {r['into_table_rate']:6.1%} "
-                     f"{r['timeout_rate']:6.1%}")
+                     f"{(f'{t:.1f}' if t is not None else '-'):>8} "
+                     + " ".join(f"{r[f + '_rate']:8.1%}" for f in failures)
+                     + f" {r['timeout_rate']:8.1%}")
     reached = report["overall"].get("reached", {})
     if reached:
         lines += ["", "phase reached: " + ", ".join(f"{k} {v:.0%}" for k, v in reached.items())]

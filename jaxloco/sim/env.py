@@ -214,6 +214,15 @@ class RobotEnv(Env):
     def metric_names(self) -> list[str]:
         raise NotImplementedError
 
+    def _joint_action(self, state: State, action: jax.Array) -> jax.Array:
+        """The joint action [J] of a policy action (a hierarchical task composes it with a
+        frozen walking policy's). Default: the policy drives every joint."""
+        return action
+
+    def export_arrays(self) -> dict[str, np.ndarray]:
+        """Arrays a policy file carries besides the actor and normaliser. Default: none."""
+        return {}
+
     def export_meta(self) -> dict[str, Any]:
         """What a deployed policy needs to know of this env (robot facts, observation
         layout, timing); tasks add theirs."""
@@ -307,18 +316,18 @@ class RobotEnv(Env):
         cross = jnp.array([[0, 0], [0.25, 0], [-0.25, 0], [0, 0.25], [0, -0.25]])
         ground = jnp.max(self.ground_height(spawn_xy + cross))
         noise = cfg.reset.joint_pos_noise
-        q = self.default_pose + jax.random.uniform(k_q, (self.action_size,), minval=-noise,
+        q = self.default_pose + jax.random.uniform(k_q, (self.robot.num_joints,), minval=-noise,
                                                    maxval=noise)
         qpos = jnp.asarray(self.mj_model.qpos0, dtype=jnp.float32)
         qpos = qpos.at[0:2].set(spawn_xy).at[2].set(ground + self.spawn_height)
         qpos = qpos.at[3:7].set(jmath.yaw_quat(yaw)).at[self.ids.qpos_adr].set(q)
         rand = dr.sample(cfg.randomization if self._randomized else _NO_RANDOMIZATION, k_rand,
-                         self.mj_model.nbody, self.action_size)
+                         self.mj_model.nbody, self.robot.num_joints)
         data = self._data0.replace(qpos=qpos, qvel=jnp.zeros(self.mj_model.nv))
         sim = SimInfo(
             rng=rng, step=jnp.zeros((), jnp.int32), first_step=jnp.zeros((), jnp.int32),
-            last_action=jnp.zeros(self.action_size),
-            action_history=jnp.zeros((self._delay + 1, self.action_size)),
+            last_action=jnp.zeros(self.robot.num_joints),
+            action_history=jnp.zeros((self._delay + 1, self.robot.num_joints)),
             push_time_left=self._push_interval(k_push), origin=origin, terrain_level=level,
             terrain_type=kind, rand=rand)
         data, scene = self._scene_reset(jax.random.fold_in(k_task, 1), data, sim, curriculum)
@@ -331,6 +340,7 @@ class RobotEnv(Env):
                      info={"sim": sim, "task": info, "truncation": zero, "termination": zero})
 
     def _step(self, state: State, action: jax.Array) -> State:
+        action = self._joint_action(state, action)  # from here on, every joint's
         sim: SimInfo = state.info["sim"]
         rng, k_push, k_push_t, k_task = jax.random.split(sim.rng, 4)
         history = jnp.concatenate([action[None], sim.action_history[:-1]])

@@ -40,24 +40,16 @@ from mujoco import mjx
 
 from jaxloco import math as jmath
 from jaxloco.sim import objects as obj
-from jaxloco.sim.env import RobotEnv, SimConfig, SimInfo
+from jaxloco.sim.env import SimInfo
 from jaxloco.tasks import curriculum, phases
 from jaxloco.tasks import rewards as R
+from jaxloco.tasks.manipulation import (LOCOMOTION_TERMS, ManipulationConfig,  # noqa: F401
+                                        ManipulationTask, Span, StageConfig, locomotion_terms)
 from jaxloco.tasks.rewards import Term
-from jaxloco.tasks.velocity import (NoiseConfig, TerminationConfig, fell,
-                                    isaac_humanoid_rewards, proprioception,
-                                    proprioception_noise, with_noise)
+from jaxloco.tasks.velocity import proprioception, proprioception_noise, with_noise
 
 PHASES = ("approach", "grasp", "lift", "carry", "place")
 APPROACH, GRASP, LIFT, CARRY, PLACE = range(len(PHASES))
-
-
-@dataclasses.dataclass(frozen=True)
-class Span:
-    """A range (lo, hi) that widens from ``easy`` at stage 0 to ``full`` at the last stage."""
-
-    easy: tuple[float, float]
-    full: tuple[float, float]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,19 +79,6 @@ class LayoutConfig:
 
 
 @dataclasses.dataclass(frozen=True)
-class StageConfig:
-    """The per-env stage curriculum (``curriculum.stage``)."""
-
-    num_stages: int = 5
-    alpha: float = 0.25
-    """Weight of the latest episode in the running success rate."""
-    advance: float = 0.6
-    retreat: float = 0.15
-    max_init_stage: int = 0
-    """First episodes start on a stage drawn from 0..max_init_stage."""
-
-
-@dataclasses.dataclass(frozen=True)
 class PhaseConfig:
     """The measured conditions that move the phase on, and success."""
 
@@ -123,19 +102,11 @@ class PhaseConfig:
     """A hand touches the box when their contact distance is below this, m."""
 
 
-# The locomotion-quality rows a carry task keeps from a velocity reward table (the rest of that
-# table is about tracking a command, which this task does not have).
-LOCOMOTION_TERMS = ("ang_vel_xy_l2", "flat_orientation_l2", "action_rate_l2", "dof_acc_l2",
-                    "dof_torques_l2", "dof_pos_limits", "feet_slide", "joint_deviation_hip",
-                    "joint_deviation_torso", "termination_penalty")
-
-
 def carry_rewards(locomotion: dict[str, Term] | None = None) -> dict[str, Term]:
     """The phase terms (gated to their phases) and the locomotion-quality rows of a velocity
     reward table (default Isaac Lab's humanoid one; a robot's task file passes its own), in
     every phase. Weights are per second (times dt per step, as every jaxloco table)."""
     a, g, l, c, p = range(len(PHASES))
-    loco = locomotion if locomotion is not None else isaac_humanoid_rewards()
     return {
         "approach": Term("point_to_target_exp", 1.0, {"std": 0.5},
                          inputs={"point": "base_xy", "target": "stand_xy"}, phases=(a,)),
@@ -151,22 +122,17 @@ def carry_rewards(locomotion: dict[str, Term] | None = None) -> dict[str, Term]:
         "object_speed": Term("object_speed_l2", -0.1, phases=(l, c, p)),
         "success": Term("task_success", 1000.0),
         "drop": Term("object_dropped", -500.0),
-        **{k: loco[k] for k in LOCOMOTION_TERMS},
+        **locomotion_terms(locomotion),
     }
 
 
 @dataclasses.dataclass(frozen=True)
-class CarryConfig(SimConfig):
-    """Everything the carry task is made of (the physics fields are SimConfig's)."""
+class CarryConfig(ManipulationConfig):
+    """Everything the carry task is made of (the shared fields are ManipulationConfig's)."""
 
     layout: LayoutConfig = LayoutConfig()
-    stages: StageConfig = StageConfig()
     phase: PhaseConfig = PhaseConfig()
-    noise: NoiseConfig = NoiseConfig()
-    object_noise: float = 0.01
-    """U(-n, n) on the observed box, table and target positions, m."""
     rewards: dict[str, Term] = dataclasses.field(default_factory=carry_rewards)
-    termination: TerminationConfig = TerminationConfig()
 
 
 @struct.dataclass
@@ -189,29 +155,20 @@ class CarryInfo:
     success_time: jax.Array   # [] s from reset to success (-1 while not)
 
 
-class CarryTask(RobotEnv):
+class CarryTask(ManipulationTask):
     """Carry a box from one table to a target, with phases and a stage curriculum."""
 
     BOX, TABLE, TARGET = "box", "pick_table", "place_target"
     PHASE_NAMES = PHASES
-    evaluation = "episodes"
-    """eval.py evaluates this task by episode outcomes (``evaluation.manipulation``)."""
+    FAILURES = ("dropped", "fell", "into_table")
+    BIN = ("box_mass", "box kg", (1.0, 2.75, 4.5, 6.25, 8.0))
 
     def __init__(self, config: CarryConfig = CarryConfig(), **kwargs):
-        if "hands" not in config.physics.colliders:
-            raise ValueError("the carry task needs env.physics.colliders to include hands "
-                             "(the robot's hand shapes that touch the box)")
         super().__init__(config, **kwargs)
-        if self.terrain is not None:
-            raise ValueError("the carry task is on flat ground: set env.terrain_enabled=false")
         n, feet = self.robot.num_joints, self.robot.num_feet
         self.box = obj.free_object_ids(self.mj_model, self.BOX)
         self._table_mocap = obj.mocap_index(self.mj_model, self.TABLE)
         self._target_mocap = obj.mocap_index(self.mj_model, self.TARGET)
-        self._hands = np.array([self.mj_model.geom(g).id
-                                for g in self.robot.colliders["hands"]])
-        self._hand_sign = np.array([1.0 if "left" in g else -1.0
-                                    for g in self.robot.colliders["hands"]], np.float32)
         self._box_geom = np.array([self.box.geom])
         self.policy_layout = (
             ("base_lin_vel", 3), ("base_ang_vel", 3), ("projected_gravity", 3),
@@ -235,13 +192,6 @@ class CarryTask(RobotEnv):
         obj.add_fixture_box(spec, self.TARGET, lay.table_half_xy, rgba=(0.3, 0.6, 0.35, 1.0))
         # The torso's shapes block the box (the arms and legs do not, in the training model).
         obj.collide_with_objects(spec, self.robot.torso_body)
-
-    def difficulty(self, stage: jax.Array) -> jax.Array:
-        return stage.astype(jnp.float32) / max(self.config.stages.num_stages - 1, 1)
-
-    def _draw(self, rng: jax.Array, span: Span, difficulty: jax.Array) -> jax.Array:
-        lo, hi = curriculum.lerp_range(span.easy, span.full, difficulty)
-        return jax.random.uniform(rng, (), minval=lo, maxval=hi)
 
     def _scene_reset(self, rng: jax.Array, data: mjx.Data, sim: SimInfo,
                      cur: dict[str, jax.Array]) -> tuple[mjx.Data, dict[str, jax.Array]]:
@@ -299,33 +249,6 @@ class CarryTask(RobotEnv):
                 jnp.asarray(self.mj_model.body_inertia[box.body]) * scale),
             geom_friction=model.geom_friction.at[box.geom, 0].set(info.box_friction))
 
-    # ----------------------------------------------------------------- curricula
-
-    def initial_curriculum(self, rng: jax.Array) -> dict[str, jax.Array]:
-        k_base, k_stage = jax.random.split(rng)
-        top = min(self.config.stages.max_init_stage, self.config.stages.num_stages - 1)
-        return {**super().initial_curriculum(k_base),
-                "stage": jax.random.randint(k_stage, (), 0, top + 1).astype(jnp.int32),
-                "success_rate": jnp.zeros(())}
-
-    def reset_at_stage(self, rng: jax.Array, stage: int) -> State:
-        """A fresh episode at curriculum ``stage`` (evaluation: the last one is the full
-        randomisation range)."""
-        return self.reset_with_curriculum(rng, {**self.initial_curriculum(rng),
-                                                "stage": jnp.int32(stage)})
-
-    def task_curriculum(self, info: CarryInfo) -> dict[str, jax.Array]:
-        return {"stage": info.stage, "success_rate": info.success_rate}
-
-    def next_curriculum(self, state: State, rng: jax.Array) -> dict[str, jax.Array]:
-        st = self.config.stages
-        info: CarryInfo = state.info["task"]
-        cur = self.curriculum_state(state)
-        cur["stage"], cur["success_rate"] = curriculum.stage(
-            info.stage, info.success_rate, info.succeeded, st.num_stages, st.alpha,
-            st.advance, st.retreat)
-        return cur
-
     # ----------------------------------------------------------------- quantities
 
     def _quantities(self, data: mjx.Data) -> dict[str, jax.Array]:
@@ -333,13 +256,11 @@ class CarryTask(RobotEnv):
         pos, rot = obj.object_pose(data.qpos, self.box)
         v = self.box.qvel_adr
         contact = data._impl.contact
-        tol = self.config.phase.contact_tolerance
         q.update({
             "box_pos": pos, "box_rot": rot,
             "box_lin_vel": data.qvel[v:v + 3], "box_ang_vel": rot @ data.qvel[v + 3:v + 6],
             "hands_pos": data.geom_xpos[self._hands],
-            "hands_contact": jnp.stack([obj.touching(contact, np.array([h]), self._box_geom, tol)
-                                        for h in self._hands]),
+            "hands_contact": self.hands_touching(contact, self._box_geom),
             "base_pos": data.qpos[0:3],
         })
         return q
@@ -394,14 +315,14 @@ class CarryTask(RobotEnv):
             dropped=jnp.zeros((), bool), success_time=-jnp.ones(()))
         return info, self._observe(q, info, sim, sim.last_action, noise_key=None)
 
-    def _fell(self, q: dict[str, jax.Array], info: CarryInfo) -> jax.Array:
-        """The robot's own terminations: base too low, tilted, torso on the ground."""
-        return fell(q, self.config.termination)
-
     def _terminated(self, q: dict[str, jax.Array], info: CarryInfo) -> jax.Array:
         done = self._placed(q, info) & (info.phase == PLACE)
         return (self._fell(q, info) | done | self._dropped(q, info)
                 | self._in_table(q, info))
+
+    def failures(self, q: dict[str, jax.Array], info: CarryInfo) -> dict[str, jax.Array]:
+        return {"dropped": info.dropped, "fell": self._fell(q, info),
+                "into_table": self._in_table(q, info)}
 
     def _reached(self, q: dict[str, jax.Array], info: CarryInfo) -> jax.Array:
         """[P] bool: the goal of each phase, measured now."""
@@ -426,38 +347,33 @@ class CarryTask(RobotEnv):
         success = (info.phase == PLACE) & reached[PLACE] & ~info.succeeded
         return phase, success
 
+    def update_info(self, q: dict[str, jax.Array], info: CarryInfo, t: jax.Array
+                    ) -> tuple[CarryInfo, jax.Array]:
+        """The task state after a step that reached ``q`` at ``t`` s into the episode, and
+        whether the task succeeded on it (also run on native MuJoCo states)."""
+        phase, success = self.next_phase(q, info)
+        dropped = self._dropped(q, info)
+        return info.replace(
+            phase=phase, max_phase=jnp.maximum(info.max_phase, phase),
+            succeeded=info.succeeded | success, dropped=info.dropped | dropped,
+            success_time=jnp.where(success, t, info.success_time)), success
+
     def _task_step(self, state: State, data: mjx.Data, q: dict[str, jax.Array],
                    action: jax.Array, sim: SimInfo, terminated: jax.Array, rng: jax.Array
                    ) -> tuple[CarryInfo, dict[str, jax.Array], jax.Array, dict[str, jax.Array]]:
         cfg = self.config
-        info: CarryInfo = state.info["task"]
-        phase, success = self.next_phase(q, info)
-        dropped = self._dropped(q, info) & ~info.dropped
+        before: CarryInfo = state.info["task"]
         t = (sim.step - sim.first_step).astype(jnp.float32) * cfg.ctrl_dt
-        info = info.replace(
-            phase=phase, max_phase=jnp.maximum(info.max_phase, phase),
-            succeeded=info.succeeded | success, dropped=info.dropped | dropped,
-            success_time=jnp.where(success, t, info.success_time))
+        info, success = self.update_info(q, before, t)
+        dropped = info.dropped & ~before.dropped
         signals = self._signals(q, info, action, sim.last_action, success, dropped,
                                 terminated & ~success)
         values = R.evaluate(cfg.rewards, signals)
         reward, weighted = R.aggregate(cfg.rewards, values, cfg.ctrl_dt, phase=info.phase)
         ended = (terminated | (sim.step >= self.episode_steps)).astype(jnp.float32)
-        final = ended * (info.stage == cfg.stages.num_stages - 1)
-        fallen = self._fell(q, info) & ~success
         metrics = {f"reward/{k}": v for k, v in weighted.items()}
+        metrics.update(self.outcome_metrics(q, info, success, ended))
         metrics.update({
-            "phase": info.phase.astype(jnp.float32), "stage": info.stage.astype(jnp.float32),
-            "success_rate": info.success_rate,
-            # "x@w" weighs metric x (the trainer logs sum(x w) / sum(w)): these are shares
-            # of the episodes that ended in an iteration, "final" those at the last stage.
-            "episode_success": info.succeeded.astype(jnp.float32), "episode_success@w": ended,
-            "episode_success_final": info.succeeded.astype(jnp.float32),
-            "episode_success_final@w": final,
-            "episode_drop": info.dropped.astype(jnp.float32), "episode_drop@w": ended,
-            "episode_fell": fallen.astype(jnp.float32), "episode_fell@w": ended,
-            "episode_max_phase": info.max_phase.astype(jnp.float32),
-            "episode_max_phase@w": ended,
             "box_to_target": jnp.linalg.norm(q["box_pos"][:2] - info.target[:2]),
             "base_height": q["base_height"],
         })
@@ -546,20 +462,14 @@ class CarryTask(RobotEnv):
 
     def metric_names(self) -> list[str]:
         return ([f"reward/{k}" for k, t in self.config.rewards.items() if t.weight != 0.0]
-                + ["phase", "stage", "success_rate", "episode_success", "episode_success@w",
-                   "episode_success_final", "episode_success_final@w", "episode_drop",
-                   "episode_drop@w", "episode_fell", "episode_fell@w", "episode_max_phase",
-                   "episode_max_phase@w", "box_to_target", "base_height"])
+                + self.outcome_metric_names() + ["box_to_target", "base_height"])
 
     def export_meta(self) -> dict[str, Any]:
-        lay, term = self.config.layout, self.config.termination
+        lay = self.config.layout
         return {
             **super().export_meta(),
             "task": "carry",
-            "phases": list(PHASES),
             "box_half_size": list(lay.box_half_size),
             "table_half_xy": list(lay.table_half_xy),
-            "termination": {"min_base_height": term.min_base_height, "max_tilt": term.max_tilt,
-                            "torso_contact": term.torso_contact},
             "phase_rules": dataclasses.asdict(self.config.phase),
         }

@@ -408,12 +408,21 @@ class VelocityTask(RobotEnv):
                 metrics[f"terrain_level/{T.TYPES[t]}@w"] = (kind == t).astype(jnp.float32)
         return metrics
 
+    def command_ranges(self) -> list[list[float]]:
+        """[[lo, hi]] of v_x, v_y and w_z that the policy was trained on (v_x up to the
+        command curriculum's limit where it is on)."""
+        c, cur = self.config.commands, self.config.curriculum
+        x = [-cur.command_limit, cur.command_limit] if cur.command else list(c.lin_vel_x)
+        return [[float(v) for v in x], [float(v) for v in c.lin_vel_y],
+                [float(v) for v in c.ang_vel_z]]
+
     def export_meta(self) -> dict[str, Any]:
         hs, term = self.config.height_scan, self.config.termination
         return {
             **super().export_meta(),
             "task": "velocity",
             "command": "[v_x, v_y, w_z] in the yaw-aligned base frame (m/s, m/s, rad/s)",
+            "command_ranges": self.command_ranges(),
             "termination": {"min_base_height": term.min_base_height, "max_tilt": term.max_tilt,
                             "torso_contact": term.torso_contact},
             "terrain": (dataclasses.asdict(self.config.terrain) if self.terrain is not None

@@ -1,0 +1,244 @@
+"""What every loco-manipulation task shares (``carry``, ``push``): the hands that touch
+objects, a per-env stage curriculum, the phase and episode-outcome metrics, the
+locomotion-quality rows of a velocity reward table, and the choice between end-to-end and
+hierarchical training (``jaxloco.tasks.hierarchy``).
+
+A task subclasses ``ManipulationTask`` and defines its objects (``add_to_scene``,
+``_scene_reset``, ``_task_model``), phases (``PHASE_NAMES``, ``update_info``), observations
+(``_observe``), rewards and failures (``FAILURES``, ``failures``). Its info dataclass carries at least ``phase``, ``max_phase``,
+``stage``, ``success_rate``, ``succeeded`` and ``success_time``.
+
+Evaluation by episodes (``jaxloco.evaluation.manipulation``) reads, besides those fields:
+``FAILURES`` (names of the ways an episode fails, in the order a report counts them) and
+``failures(q, info)``, and ``BIN`` (a per-episode quantity of the info to tabulate success
+by, with its label and bin edges).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from brax.envs.base import State
+
+from jaxloco.sim import objects as obj
+from jaxloco.sim.env import RobotEnv, SimConfig
+from jaxloco.tasks import curriculum
+from jaxloco.tasks.hierarchy import HierarchyConfig, Walker
+from jaxloco.tasks.rewards import Term
+from jaxloco.tasks.velocity import (NoiseConfig, TerminationConfig, fell,
+                                    isaac_humanoid_rewards, proprioception)
+
+
+@dataclasses.dataclass(frozen=True)
+class Span:
+    """A range (lo, hi) that widens from ``easy`` at stage 0 to ``full`` at the last stage."""
+
+    easy: tuple[float, float]
+    full: tuple[float, float]
+
+
+@dataclasses.dataclass(frozen=True)
+class StageConfig:
+    """The per-env stage curriculum (``curriculum.stage``)."""
+
+    num_stages: int = 5
+    alpha: float = 0.25
+    """Weight of the latest episode in the running success rate."""
+    advance: float = 0.6
+    retreat: float = 0.15
+    max_init_stage: int = 0
+    """First episodes start on a stage drawn from 0..max_init_stage."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ManipulationConfig(SimConfig):
+    """What every loco-manipulation task's config has (the physics fields are SimConfig's)."""
+
+    stages: StageConfig = StageConfig()
+    noise: NoiseConfig = NoiseConfig()
+    object_noise: float = 0.01
+    """U(-n, n) on the observed object and target positions, m."""
+    termination: TerminationConfig = TerminationConfig()
+    hierarchy: HierarchyConfig = HierarchyConfig()
+    """End to end (default) or a frozen walking policy on the legs (``hierarchy.walker``)."""
+
+
+# The locomotion-quality rows a manipulation task keeps from a velocity reward table (the rest
+# of that table is about tracking a command, which these tasks do not have).
+LOCOMOTION_TERMS = ("ang_vel_xy_l2", "flat_orientation_l2", "action_rate_l2", "dof_acc_l2",
+                    "dof_torques_l2", "dof_pos_limits", "feet_slide", "joint_deviation_hip",
+                    "joint_deviation_torso", "termination_penalty")
+
+
+def locomotion_terms(table: dict[str, Term] | None = None) -> dict[str, Term]:
+    """The ``LOCOMOTION_TERMS`` rows of a velocity table (default Isaac Lab's humanoid one)."""
+    table = table if table is not None else isaac_humanoid_rewards()
+    return {k: table[k] for k in LOCOMOTION_TERMS}
+
+
+class ManipulationTask(RobotEnv):
+    """The shared part of the loco-manipulation tasks (see the module docstring)."""
+
+    PHASE_NAMES: tuple[str, ...] = ()
+    FAILURES: tuple[str, ...] = ("fell",)
+    BIN: tuple[str, str, tuple[float, ...]] = ("", "", ())
+    """(info field, label, bin edges) that the evaluation tabulates success by."""
+    evaluation = "episodes"
+    """eval.py evaluates these tasks by episode outcomes (``evaluation.manipulation``)."""
+
+    def __init__(self, config: ManipulationConfig, **kwargs):
+        if "hands" not in config.physics.colliders:
+            raise ValueError(f"the {type(self).__name__} task needs env.physics.colliders to "
+                             "include hands (the robot's hand shapes that touch its objects)")
+        super().__init__(config, **kwargs)
+        if self.terrain is not None:
+            raise ValueError("the manipulation tasks are on flat ground: set "
+                             "env.terrain_enabled=false")
+        self._hands = np.array([self.mj_model.geom(g).id
+                                for g in self.robot.colliders["hands"]])
+        self._hand_sign = np.array([1.0 if "left" in g else -1.0
+                                    for g in self.robot.colliders["hands"]], np.float32)
+        h = config.hierarchy
+        self.walker = Walker.load(h.walker, self.robot, h) if h.walker else None
+
+    # ----------------------------------------------------------------- actions
+
+    @property
+    def action_size(self) -> int:
+        return self.walker.action_size if self.walker is not None else self.robot.num_joints
+
+    def _joint_action(self, state: State, action: jax.Array) -> jax.Array:
+        """Hierarchical mode: the walker's joint action on the current state, the task
+        joints from ``action[3:]`` (``Walker.joint_action``)."""
+        if self.walker is None:
+            return action
+        data, sim = state.pipeline_state, state.info["sim"]
+        q = self._quantities(data)
+        parts = proprioception(q, sim.rand.joint_offset, self.default_pose, sim.last_action)
+        if self.walker.scan is not None:
+            parts["height_scan"] = self.walker.height_scan(data.qpos[0:3], q["yaw"],
+                                                           self.ground_height)
+        return self.walker.joint_action(parts, action)
+
+    def hands_touching(self, contact, geoms: np.ndarray) -> jax.Array:
+        """[H] bool: each hand shape touches one of ``geoms`` (MJX contacts)."""
+        tol = self.config.phase.contact_tolerance
+        return jnp.stack([obj.touching(contact, np.array([h]), geoms, tol) for h in self._hands])
+
+    # ----------------------------------------------------------------- curricula
+
+    def difficulty(self, stage: jax.Array) -> jax.Array:
+        return stage.astype(jnp.float32) / max(self.config.stages.num_stages - 1, 1)
+
+    def _draw(self, rng: jax.Array, span: Span, difficulty: jax.Array) -> jax.Array:
+        lo, hi = curriculum.lerp_range(span.easy, span.full, difficulty)
+        return jax.random.uniform(rng, (), minval=lo, maxval=hi)
+
+    def initial_curriculum(self, rng: jax.Array) -> dict[str, jax.Array]:
+        k_base, k_stage = jax.random.split(rng)
+        top = min(self.config.stages.max_init_stage, self.config.stages.num_stages - 1)
+        return {**super().initial_curriculum(k_base),
+                "stage": jax.random.randint(k_stage, (), 0, top + 1).astype(jnp.int32),
+                "success_rate": jnp.zeros(())}
+
+    def reset_at_stage(self, rng: jax.Array, stage: int) -> State:
+        """A fresh episode at curriculum ``stage`` (evaluation: the last one is the full
+        randomisation range)."""
+        return self.reset_with_curriculum(rng, {**self.initial_curriculum(rng),
+                                                "stage": jnp.int32(stage)})
+
+    def task_curriculum(self, info: Any) -> dict[str, jax.Array]:
+        return {"stage": info.stage, "success_rate": info.success_rate}
+
+    def next_curriculum(self, state: State, rng: jax.Array) -> dict[str, jax.Array]:
+        st = self.config.stages
+        info = state.info["task"]
+        cur = self.curriculum_state(state)
+        cur["stage"], cur["success_rate"] = curriculum.stage(
+            info.stage, info.success_rate, info.succeeded, st.num_stages, st.alpha,
+            st.advance, st.retreat)
+        return cur
+
+    # ----------------------------------------------------------------- outcomes
+
+    def _fell(self, q: dict[str, jax.Array], info: Any) -> jax.Array:
+        """The robot's own terminations: base too low, tilted, torso on the ground."""
+        return fell(q, self.config.termination)
+
+    def update_info(self, q: dict[str, jax.Array], info: Any, t: jax.Array
+                    ) -> tuple[Any, jax.Array]:
+        """(the task state after a step that reached ``q``, ``t`` s into the episode; whether
+        the task succeeded on that step). The MJX step and the native evaluation share it."""
+        raise NotImplementedError
+
+    def failures(self, q: dict[str, jax.Array], info: Any) -> dict[str, jax.Array]:
+        """The ways an episode fails, measured now, under the names of ``FAILURES``."""
+        return {"fell": self._fell(q, info)}
+
+    def outcome_metrics(self, q: dict[str, jax.Array], info: Any, success: jax.Array,
+                        ended: jax.Array) -> dict[str, jax.Array]:
+        """Per-step metrics of how episodes end. "x@w" weighs metric x (the trainer logs
+        sum(x w) / sum(w)): shares of the episodes that ended this iteration; "final" those
+        at the last stage."""
+        final = ended * (info.stage == self.config.stages.num_stages - 1)
+        out = {
+            "phase": info.phase.astype(jnp.float32), "stage": info.stage.astype(jnp.float32),
+            "success_rate": info.success_rate,
+            "episode_success": info.succeeded.astype(jnp.float32), "episode_success@w": ended,
+            "episode_success_final": info.succeeded.astype(jnp.float32),
+            "episode_success_final@w": final,
+            "episode_max_phase": info.max_phase.astype(jnp.float32),
+            "episode_max_phase@w": ended,
+        }
+        for name, failed in self.failures(q, info).items():
+            out[f"episode_{name}"] = (failed & ~success).astype(jnp.float32)
+            out[f"episode_{name}@w"] = ended
+        return out
+
+    def outcome_metric_names(self) -> list[str]:
+        names = ["phase", "stage", "success_rate", "episode_success", "episode_success@w",
+                 "episode_success_final", "episode_success_final@w", "episode_max_phase",
+                 "episode_max_phase@w"]
+        return names + [f"episode_{n}{w}" for n in self.FAILURES for w in ("", "@w")]
+
+    # ----------------------------------------------------------------- export
+
+    def export_arrays(self) -> dict[str, np.ndarray]:
+        """A hierarchical policy file embeds its walker (``NumpyPolicy.compose``)."""
+        return self.walker.policy.arrays("walker/") if self.walker is not None else {}
+
+    def export_meta(self) -> dict[str, Any]:
+        term = self.config.termination
+        meta = {
+            **super().export_meta(),
+            "phases": list(self.PHASE_NAMES),
+            "termination": {"min_base_height": term.min_base_height, "max_tilt": term.max_tilt,
+                            "torso_contact": term.torso_contact},
+            "hierarchy": None,
+        }
+        if self.walker is not None:
+            w = self.walker
+            meta["hierarchy"] = {
+                "walker": self.config.hierarchy.walker, "walker_meta": w.policy.meta,
+                "task_joints": self.config.hierarchy.task_joints,
+                "task_index": w.task_index.tolist(),
+                "command_scale": w.scale.tolist(),
+                "command_ranges": np.stack([w.low, w.high], -1).tolist(),
+                "action": "[c_x, c_y, c_z, task joints]: the walker's command is "
+                          "clip(command_scale * a[:3], command_ranges)",
+            }
+        return meta
+
+
+def with_hierarchy_of(config: ManipulationConfig, policy, path) -> ManipulationConfig:
+    """``config`` in the mode a policy file was trained in: a hierarchical file's own walker
+    (embedded in it; ``Walker.load`` reads it from there), task joints and command scale;
+    end to end for an end-to-end file."""
+    h = policy.meta.get("hierarchy")
+    mode = HierarchyConfig() if h is None else HierarchyConfig(
+        walker=str(path), task_joints=h["task_joints"], command_scale=tuple(h["command_scale"]))
+    return dataclasses.replace(config, hierarchy=mode)
