@@ -7,11 +7,14 @@ Who collides with whom is set by contype/conaffinity bits (MuJoCo collides two g
 =============  =======  ===========  ============================================
 geom           contype  conaffinity  touches
 =============  =======  ===========  ============================================
-ground            1          0       the robot's colliders, free objects
+ground            1          0       the robot's colliders, free objects, wheels
 robot             0          1       the ground, free objects (never itself, fixtures)
 robot body        4          0       free objects only (``collide_with_objects``)
 object            1          7       the ground, the robot's shapes, fixtures, objects
 fixture           2          0       free objects only
+handle            1          4       the robot's shapes and body, not the ground
+wheel, chassis    0          1       the ground only
+marker            0          0       nothing (a goal drawn in the scene)
 =============  =======  ===========  ============================================
 
 A free object's friction wins over that of whatever it touches (its geom priority is 2, the
@@ -37,6 +40,8 @@ from jaxloco import math as jmath
 
 OBJECT_BITS = (1, 7)
 FIXTURE_BITS = (2, 0)
+HANDLE_BITS = (1, 4)
+GROUND_ONLY_BITS = (0, 1)
 BODY_CONTYPE = 4
 FIXTURE_DEPTH = 1.0
 """Height of a fixture's box, m: a table top can be anywhere from the floor to this high."""
@@ -84,6 +89,79 @@ def add_fixture_box(spec: mujoco.MjSpec, name: str, half_xy: tuple[float, float]
 def fixture_mocap_pos(xy: jax.Array, top_z: jax.Array, xp=jnp) -> jax.Array:
     """[3] mocap position that puts a fixture's top at ``top_z`` above (x, y)."""
     return xp.stack([xy[0], xy[1], top_z - FIXTURE_DEPTH / 2])
+
+
+@dataclasses.dataclass(frozen=True)
+class CartGeometry:
+    """A four-wheeled cart: a platform on two fixed rear wheels (hinges across the cart) and
+    two front casters (ball joints: they roll and swivel), a push bar across its rear end."""
+
+    platform_half: tuple[float, float, float] = (0.4, 0.28, 0.04)
+    """Half extents of the platform box (x: forward), m."""
+    wheel_radius: float = 0.08
+    handle_height: float = 0.9
+    """Height of the push bar's axis above the floor, m."""
+    handle_half_width: float = 0.25
+    handle_radius: float = 0.02
+    wheel_mass: float = 0.5
+    """kg each; the platform carries the rest of the cart's mass."""
+    wheel_damping: float = 0.01
+    """Rolling resistance of each wheel joint (viscous, N m s/rad)."""
+
+
+def add_cart(spec: mujoco.MjSpec, name: str, geom: CartGeometry, mass: float) -> None:
+    """A free cart (body, free joint and platform geom ``name``; push bar ``name_handle``;
+    wheels ``name_wheel{0..3}``: rear left, rear right, front left, front right). Its frame
+    is on the floor under the platform's centre, x forward (away from the bar). The wheels and
+    the platform touch only the ground; the bar touches the robot's shapes and torso."""
+    px, py, pz = geom.platform_half
+    r = geom.wheel_radius
+    body = spec.worldbody.add_body(name=name, pos=[0, 0, 0])
+    body.add_freejoint(name=name)
+    ground_only, handle = GROUND_ONLY_BITS, HANDLE_BITS
+    platform_z = 2 * r + pz
+    body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=[px, py, pz],
+                  pos=[0, 0, platform_z], mass=max(mass - 4 * geom.wheel_mass - 0.7, 0.5),
+                  contype=ground_only[0], conaffinity=ground_only[1], condim=3,
+                  rgba=[0.35, 0.45, 0.6, 1])
+    # the bar and its two posts, at the rear end (x = -px)
+    bar_z = geom.handle_height
+    for side, y in (("l", geom.handle_half_width), ("r", -geom.handle_half_width)):
+        body.add_geom(name=f"{name}_post_{side}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                      fromto=[-px, y, platform_z, -px, y, bar_z], size=[0.015, 0, 0],
+                      mass=0.2, contype=0, conaffinity=0, rgba=[0.6, 0.6, 0.6, 1])
+    body.add_geom(name=f"{name}_handle", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                  fromto=[-px, geom.handle_half_width, bar_z, -px, -geom.handle_half_width, bar_z],
+                  size=[geom.handle_radius, 0, 0], mass=0.3, contype=handle[0],
+                  conaffinity=handle[1], condim=3, priority=2, friction=[1.0, 0.005, 0.0001],
+                  rgba=[0.15, 0.15, 0.15, 1])
+    corners = ((-0.75 * px, py - r, "hinge"), (-0.75 * px, -(py - r), "hinge"),
+               (0.75 * px, py - r, "ball"), (0.75 * px, -(py - r), "ball"))
+    for i, (x, y, kind) in enumerate(corners):
+        wheel = body.add_body(name=f"{name}_wheel{i}", pos=[x, y, r])
+        if kind == "hinge":
+            wheel.add_joint(name=f"{name}_wheel{i}", type=mujoco.mjtJoint.mjJNT_HINGE,
+                            axis=[0, 1, 0], damping=geom.wheel_damping)
+        else:
+            wheel.add_joint(name=f"{name}_wheel{i}", type=mujoco.mjtJoint.mjJNT_BALL,
+                            damping=geom.wheel_damping)
+        wheel.add_geom(name=f"{name}_wheel{i}", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[r, 0, 0],
+                       mass=geom.wheel_mass, contype=ground_only[0],
+                       conaffinity=ground_only[1], condim=3, friction=[1.0, 0.005, 0.0001],
+                       rgba=[0.1, 0.1, 0.1, 1])
+
+
+def add_marker(spec: mujoco.MjSpec, name: str, half_xy: tuple[float, float],
+               rgba: tuple[float, ...] = (0.3, 0.7, 0.35, 0.5)) -> None:
+    """A goal drawn on the floor (a thin mocap box that collides with nothing) with an arrow
+    along its x axis (its heading)."""
+    body = spec.worldbody.add_body(name=name, mocap=True, pos=[0, 0, 0])
+    body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX,
+                  size=[float(half_xy[0]), float(half_xy[1]), 0.002], contype=0, conaffinity=0,
+                  rgba=list(rgba))
+    body.add_geom(name=f"{name}_arrow", type=mujoco.mjtGeom.mjGEOM_BOX,
+                  size=[float(half_xy[0]) * 0.6, 0.03, 0.004], pos=[float(half_xy[0]) * 0.3, 0, 0],
+                  contype=0, conaffinity=0, rgba=[0.9, 0.9, 0.2, 0.8])
 
 
 @dataclasses.dataclass(frozen=True)

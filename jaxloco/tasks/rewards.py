@@ -221,6 +221,26 @@ def object_speed_l2(object_lin_vel: jnp.ndarray) -> jnp.ndarray:
     return jnp.sum(jnp.square(object_lin_vel), axis=-1)
 
 
+def object_progress_clipped(object_lin_vel: jnp.ndarray, object_xy: jnp.ndarray,
+                            target_xy: jnp.ndarray, max_speed: float = 1.0) -> jnp.ndarray:
+    """The object's speed towards its target, clip(v_xy . (t - p) / |t - p|, -max, max), m/s
+    (0 within 0.1 m of the target, where the direction is undefined). [..., 3], [..., 2]."""
+    delta = target_xy - object_xy
+    dist = jnp.linalg.norm(delta, axis=-1)
+    toward = jnp.sum(object_lin_vel[..., :2] * delta, axis=-1) / jnp.maximum(dist, 1e-6)
+    return jnp.where(dist > 0.1, jnp.clip(toward, -max_speed, max_speed), 0.0)
+
+
+def yaw_alignment_cos(object_yaw: jnp.ndarray, target_yaw: jnp.ndarray) -> jnp.ndarray:
+    """cos(object yaw - target yaw): 1 when the object faces the target heading. [...]."""
+    return jnp.cos(object_yaw - target_yaw)
+
+
+def object_acc_l2(object_lin_acc: jnp.ndarray) -> jnp.ndarray:
+    """|a_object|^2: jerky pushing. [..., 3]."""
+    return jnp.sum(jnp.square(object_lin_acc), axis=-1)
+
+
 def task_success(success: jnp.ndarray) -> jnp.ndarray:
     """1 on the step the task succeeds (its completion bonus), else 0. [...]."""
     return success.astype(jnp.float32)

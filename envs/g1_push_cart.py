@@ -1,0 +1,36 @@
+"""g1_push_cart: the Unitree G1 walks to a cart, takes its push bar in both hands, pushes it
+to a goal 5-10 m away and parks it on the goal's heading (``jaxloco.tasks.push``).
+
+The cart is 0.8 x 0.56 m on four 8 cm wheels (two fixed, two casters), 15 kg nominal and
+U(8, 30) kg at the full stage, its bar 0.9 m high (the G1's hands hang at about 0.75 m with
+the elbows bent, so the bar is at reach). The hands are Menagerie's hand capsules (the
+``hands`` collider set). Locomotion-quality terms from the G1 velocity table; per-episode
+randomisation as on g1_carry_box. Whole-body policy by default; ``env.hierarchy.walker=PATH``
+(a g1_flat policy.npz) trains only the arms and the walker's velocity command.
+"""
+
+from __future__ import annotations
+
+from envs.g1_rough import G1_TERMINATION, isaac_g1_rewards
+from jaxloco.sim.randomization import RandomizationConfig
+from jaxloco.sim.robot import PhysicsConfig
+from jaxloco.tasks import TaskSpec, register
+from jaxloco.tasks.push import PushConfig, PushTask, push_rewards
+
+
+def default_config() -> PushConfig:
+    return PushConfig(
+        robot="g1",
+        physics=PhysicsConfig(colliders=("hands",), joint_frictionloss=0.1),
+        termination=G1_TERMINATION,
+        rewards=push_rewards(isaac_g1_rewards()),
+        episode_length_s=30.0,
+        randomization_enabled=True,
+        randomization=RandomizationConfig(added_base_mass=(-3.0, 3.0),
+                                          push_velocity=(0.2, 0.5)))
+
+
+TASK = register(TaskSpec(
+    name="g1_push_cart", env_class=PushTask, config=default_config,
+    ppo={"num_envs": 8192, "num_iterations": 6000},
+    description="Unitree G1 pushes a cart to a goal and parks it (phases, stage curriculum)"))
