@@ -7,6 +7,9 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 ENV ?= h1_flat
 ARGS ?=
+# Test files run in this many processes (each file in one, so that its module-scoped
+# compiled functions are shared): MJX compiles single-threaded, CI has 2 cores.
+TEST_WORKERS ?= 2
 
 .PHONY: train test eval bench clean
 
@@ -21,7 +24,7 @@ train: $(VENV)/.installed
 	$(PY) train.py $(if $(filter command line,$(origin ENV)),--env $(ENV)) $(ARGS)
 
 test: $(VENV)/.installed
-	$(PY) -m pytest -q -p no:warnings tests
+	$(PY) -m pytest -q -p no:warnings -n $(TEST_WORKERS) --dist loadfile tests
 
 # make eval POLICY=runs/h1_flat-.../policy.npz (or the run directory): the task is the one
 # the policy names, so a run of any task evaluates without ENV.
