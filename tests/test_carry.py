@@ -14,6 +14,7 @@ import pytest
 
 from jaxloco.sim import objects as obj
 from jaxloco.tasks import curriculum, get_task, phases
+from manipulation_helpers import hand_made, near_zero_policy, signals_are_declared
 from jaxloco.tasks import rewards as R
 from jaxloco.tasks.carry import CARRY, GRASP, LIFT, PLACE, CarryTask
 from jaxloco.tasks.rewards import Term
@@ -179,38 +180,31 @@ def test_zero_action_rollout(carry_env, carry_rollout):
     # standing 0.5 m from the box: the approach phase is over
     np.testing.assert_array_equal(np.asarray(info.phase), GRASP)
     assert "reward/approach" in last.metrics and "stage" in last.metrics
-
-
-def _hand_made(carry_env, state, **changes):
-    """The first env's quantities and info, with the given quantities replaced."""
-    one = jax.tree.map(lambda x: x[0], state)
-    q = carry_env._quantities(one.pipeline_state)
-    q.update({k: jnp.asarray(v) for k, v in changes.items()})
-    return q, one.info["task"]
+    signals_are_declared(carry_env, last)
 
 
 def test_phase_goals_success_and_drop_on_hand_made_states(carry_env, carry_rollout):
     s = carry_rollout[-1]
-    q, info = _hand_made(carry_env, s)
+    q, info = hand_made(carry_env, s)
     box = np.asarray(q["box_pos"])
     # both hands on the box: grasp's goal; raised 6 cm too: lift's
-    q1, _ = _hand_made(carry_env, s, hands_contact=[True, True])
+    q1, _ = hand_made(carry_env, s, hands_contact=[True, True])
     assert bool(carry_env._reached(q1, info)[GRASP]) and not bool(carry_env._reached(q1, info)[LIFT])
-    q2, _ = _hand_made(carry_env, s, hands_contact=[True, True], box_pos=box + [0, 0, 0.06])
+    q2, _ = hand_made(carry_env, s, hands_contact=[True, True], box_pos=box + [0, 0, 0.06])
     assert bool(carry_env._reached(q2, info)[LIFT])
     target = np.asarray(info.target)
     # 0.2 m from the target: carry's goal, but not placed
-    q3, _ = _hand_made(carry_env, s, box_pos=target + [0.2, 0, 0.0])
+    q3, _ = hand_made(carry_env, s, box_pos=target + [0.2, 0, 0.0])
     reached = carry_env._reached(q3, info)
     assert bool(reached[CARRY]) and not bool(reached[PLACE])
     # resting on the target, still: placed (success in the place phase, which ends the episode)
-    q4, _ = _hand_made(carry_env, s, box_pos=target + [0.05, 0, 0.01],
+    q4, _ = hand_made(carry_env, s, box_pos=target + [0.05, 0, 0.01],
                        box_lin_vel=np.zeros(3))
     assert bool(carry_env._reached(q4, info)[PLACE])
     assert bool(carry_env._terminated(q4, info.replace(phase=jnp.int32(PLACE))))
     assert not bool(carry_env._terminated(q4, info.replace(phase=jnp.int32(CARRY))))
     # on the floor away from the target: dropped, and the episode ends
-    q5, _ = _hand_made(carry_env, s, box_pos=np.array([box[0], box[1], 0.1]))
+    q5, _ = hand_made(carry_env, s, box_pos=np.array([box[0], box[1], 0.1]))
     assert bool(carry_env._dropped(q5, info)) and bool(carry_env._terminated(q5, info))
     # a floor target: set down on its patch, 0.2 m off its centre, the box is neither placed
     # nor dropped; on the floor 1 m away it is dropped, also when it lies on its side (centre
@@ -218,14 +212,14 @@ def test_phase_goals_success_and_drop_on_hand_made_states(carry_env, carry_rollo
     floor = info.replace(target=jnp.asarray([target[0], target[1], 0.1]), target_top=jnp.float32(0))
     on_patch = np.array([target[0], target[1], 0.1]) + np.asarray(
         [0.2 * math.cos(float(info.table_yaw)), 0.2 * math.sin(float(info.table_yaw)), 0.0])
-    q7, _ = _hand_made(carry_env, s, box_pos=on_patch, box_lin_vel=np.zeros(3))
+    q7, _ = hand_made(carry_env, s, box_pos=on_patch, box_lin_vel=np.zeros(3))
     assert not bool(carry_env._dropped(q7, floor)) and not bool(carry_env._placed(q7, floor))
     side = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])  # 90 degrees about x
     away = np.array([target[0] + 1.0, target[1] + 1.0, 0.15])
-    q8, _ = _hand_made(carry_env, s, box_pos=away, box_rot=side)
+    q8, _ = hand_made(carry_env, s, box_pos=away, box_rot=side)
     assert bool(carry_env._dropped(q8, floor))
     # the base inside the pick table's footprint ends it too
-    q6, _ = _hand_made(carry_env, s, base_pos=np.asarray(info.table))
+    q6, _ = hand_made(carry_env, s, base_pos=np.asarray(info.table))
     assert bool(carry_env._in_table(q6, info)) and bool(carry_env._terminated(q6, info))
     assert not bool(carry_env._terminated(q, info))
 
@@ -243,19 +237,11 @@ def test_native_episodes_run_the_tasks_rules(tmp_path):
     """Two short native episodes of a near-zero policy on the stock G1 with the box and the
     tables: the box lies on its table as the MJX reset put it (no drop), and the robot, 1-2 m
     from it at the last stage, has not reached it."""
-    from jaxloco.deployment.export import export_policy
-    from jaxloco.deployment.numpy_policy import NumpyPolicy
     from jaxloco.evaluation.native_episodes import evaluate_native_episodes
-    from jaxloco.learning import networks as nn
-    from jaxloco.learning.normalizer import Normalizer
 
     task = get_task("g1_carry_box")
     env = task.make(dataclasses.replace(task.config(), episode_length_s=0.3))
-    size = env.observation_size["state"][0]
-    params = {"actor": nn.mlp_init(jax.random.PRNGKey(0), (size, 16, 29), 0.01),
-              "log_std": jnp.zeros(29)}
-    policy = NumpyPolicy.load(export_policy(tmp_path / "p.npz", params,
-                                            Normalizer.create(size), env, "g1_carry_box"))
+    policy = near_zero_policy(env, tmp_path / "p.npz", "g1_carry_box")
     report, scene = evaluate_native_episodes(policy, env, 2, seed=2, record=2)
     overall = report["overall"]
     assert overall["episodes"] == 2 and overall["timeout_rate"] == 1.0

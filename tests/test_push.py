@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from jaxloco.tasks import get_task
+from manipulation_helpers import hand_made, near_zero_policy, signals_are_declared
 from jaxloco.tasks import rewards as R
 from jaxloco.tasks.push import GRASP, PARK, PUSH, PushTask
 
@@ -152,48 +153,41 @@ def test_zero_action_rollout(push_env, push_rollout):
                                push_rollout[0].pipeline_state.qpos[:, a:a + 3], atol=2e-3)
     np.testing.assert_array_equal(np.asarray(info.phase), GRASP)
     assert "reward/progress" in last.metrics and "episode_lost_cart@w" in last.metrics
-
-
-def _hand_made(env, state, **changes):
-    one = jax.tree.map(lambda x: x[0], state)
-    q = env._quantities(one.pipeline_state)
-    q.update({k: jnp.asarray(v, jnp.float32) if not isinstance(v, list) else jnp.asarray(v)
-              for k, v in changes.items()})
-    return q, one.info["task"]
+    signals_are_declared(push_env, last)
 
 
 def test_phases_success_and_failures_on_hand_made_states(push_env, push_rollout):
     s = push_rollout[-1]
-    q, info = _hand_made(push_env, s)
+    q, info = hand_made(push_env, s)
     goal, goal_yaw = np.asarray(info.goal), float(info.goal_yaw)
     # both hands on the bar in the grasp phase: on to push
-    qa, _ = _hand_made(push_env, s, hands_contact=[True, True])
+    qa, _ = hand_made(push_env, s, hands_contact=[True, True])
     assert int(push_env.next_phase(qa, info.replace(phase=jnp.int32(GRASP)))[0]) == PUSH
     # pushing, both hands off the bar: back to grasp
-    qb, _ = _hand_made(push_env, s, hands_contact=[False, False])
+    qb, _ = hand_made(push_env, s, hands_contact=[False, False])
     assert int(push_env.next_phase(qb, info.replace(phase=jnp.int32(PUSH)))[0]) == GRASP
     # parked on the goal (0.3 m off, 0.2 rad off), 90% of the grip steps: success
     parked = dict(cart_pos=goal + [0.3, 0, 0], cart_yaw=goal_yaw + 0.2, hands_contact=[True, True])
     gripped = info.replace(phase=jnp.int32(PARK), max_phase=jnp.int32(PARK),
                            grip_steps=jnp.float32(90), push_steps=jnp.float32(100))
-    qc, _ = _hand_made(push_env, s, **parked)
+    qc, _ = hand_made(push_env, s, **parked)
     assert bool(push_env.next_phase(qc, gripped)[1]) and bool(push_env._terminated(qc, gripped))
     # ... not with 70% of the grip steps, nor 0.4 rad off the heading, nor 0.6 m off
     assert not bool(push_env._parked(qc, gripped.replace(grip_steps=jnp.float32(70))))
-    qd, _ = _hand_made(push_env, s, **{**parked, "cart_yaw": goal_yaw + 0.4})
+    qd, _ = hand_made(push_env, s, **{**parked, "cart_yaw": goal_yaw + 0.4})
     assert not bool(push_env._parked(qd, gripped))
-    qe, _ = _hand_made(push_env, s, **{**parked, "cart_pos": goal + [0.6, 0, 0]})
+    qe, _ = hand_made(push_env, s, **{**parked, "cart_pos": goal + [0.6, 0, 0]})
     assert not bool(push_env._parked(qe, gripped))
     # failures: the bar 2 m from the base after the grasp; the cart on its side; the base
     # inside the cart's footprint
     base = np.asarray(q["base_pos"])
-    qf, _ = _hand_made(push_env, s, handle_pos=base + [2.0, 0, 0])
+    qf, _ = hand_made(push_env, s, handle_pos=base + [2.0, 0, 0])
     assert bool(push_env.failures(qf, gripped)["lost_cart"])
     assert not bool(push_env.failures(qf, info.replace(max_phase=jnp.int32(GRASP)))["lost_cart"])
     side = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])
-    qg, _ = _hand_made(push_env, s, cart_rot=side)
+    qg, _ = hand_made(push_env, s, cart_rot=side)
     assert bool(push_env.failures(qg, info)["tipped"])
-    qh, _ = _hand_made(push_env, s, cart_pos=base, cart_yaw=0.0)
+    qh, _ = hand_made(push_env, s, cart_pos=base, cart_yaw=0.0)
     assert bool(push_env.failures(qh, info)["into_cart"]) and bool(push_env._terminated(qh, info))
     assert not any(bool(v) for v in push_env.failures(q, info).values())
     # the grip share counts from the grasp on
@@ -210,19 +204,11 @@ def test_native_episodes_run_the_tasks_rules(tmp_path, push_env):
     phase is reached), and the report has the task's failures."""
     import dataclasses
 
-    from jaxloco.deployment.export import export_policy
-    from jaxloco.deployment.numpy_policy import NumpyPolicy
     from jaxloco.evaluation.native_episodes import evaluate_native_episodes
-    from jaxloco.learning import networks as nn
-    from jaxloco.learning.normalizer import Normalizer
 
     task = get_task("g1_push_cart")
     env = task.make(dataclasses.replace(task.config(), episode_length_s=0.3))
-    size = env.observation_size["state"][0]
-    params = {"actor": nn.mlp_init(jax.random.PRNGKey(0), (size, 16, 29), 0.01),
-              "log_std": jnp.zeros(29)}
-    policy = NumpyPolicy.load(export_policy(tmp_path / "p.npz", params,
-                                            Normalizer.create(size), env, "g1_push_cart"))
+    policy = near_zero_policy(env, tmp_path / "p.npz", "g1_push_cart")
     report, scene = evaluate_native_episodes(policy, env, 2, seed=1, record=2)
     overall = report["overall"]
     assert overall["episodes"] == 2 and overall["timeout_rate"] == 1.0

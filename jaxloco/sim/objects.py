@@ -12,7 +12,7 @@ robot             0          1       the ground, free objects (never itself, fix
 robot body        4          0       free objects only (``collide_with_objects``)
 object            1          7       the ground, the robot's shapes, fixtures, objects
 fixture           2          0       free objects only
-handle            1          4       the robot's shapes and body, not the ground
+handle, door      1          4       the robot's shapes and body, not the ground
 wheel, chassis    0          1       the ground only
 marker            0          0       nothing (a goal drawn in the scene)
 =============  =======  ===========  ============================================
@@ -149,6 +149,71 @@ def add_cart(spec: mujoco.MjSpec, name: str, geom: CartGeometry, mass: float) ->
                        mass=geom.wheel_mass, contype=ground_only[0],
                        conaffinity=ground_only[1], condim=3, friction=[1.0, 0.005, 0.0001],
                        rgba=[0.1, 0.1, 0.1, 1])
+
+
+@dataclasses.dataclass(frozen=True)
+class DoorGeometry:
+    """A door in a wall: a leaf on a vertical hinge at one jamb, opening away from the side it
+    is approached from, with a lever handle that turns down to free the latch."""
+
+    width: float = 0.9
+    height: float = 2.0
+    thickness: float = 0.04
+    mass: float = 8.0
+    handle_height: float = 1.0
+    """Height of the lever's axis above the floor, m."""
+    handle_length: float = 0.12
+    handle_inset: float = 0.08
+    """The lever's pivot from the latch edge of the leaf, m."""
+    handle_max: float = 1.2
+    """The lever turns down from 0 to this, rad."""
+    handle_stiffness: float = 1.0
+    """Its return spring, N m/rad, preloaded against the lever's stop (it holds the lever up
+    against gravity; at the latch angle 0.6 rad it takes 0.8 N m, 13 N at the lever's middle)."""
+    handle_preload: float = 0.2
+    """The spring's rest angle is this far above the stop, rad."""
+    open_max: float = 1.9
+    """The hinge opens from 0 (closed) to this, rad."""
+    wall_length: float = 3.0
+    """Length of the wall on each side of the doorway, m."""
+
+
+def add_door(spec: mujoco.MjSpec, name: str, geom: DoorGeometry) -> None:
+    """A door at the world's origin (a static frame body ``name`` with the walls
+    ``name_wall_l`` / ``_r``, fixtures; a leaf body and hinge ``name_leaf``; a lever body and
+    hinge ``name_handle``): a task places the robot relative to it (MJX does not carry a
+    mocap body's children along). The doorway spans y in [-w/2, w/2] on the plane x = 0;
+    the hinge is at y = +w/2, the leaf swings towards +x (away from a robot on the -x side)
+    as the hinge angle grows; the lever is near y = -w/2 on the -x face, pointing towards +y,
+    and turns down as its angle grows. The leaf and the lever touch the robot's shapes and
+    torso, not the ground; the walls only free objects (a task keeps the robot out of them)."""
+    w, h, t = geom.width, geom.height, geom.thickness
+    angle = 180.0 / np.pi if spec.compiler.degree else 1.0   # joint ranges in the spec's unit
+    frame = spec.worldbody.add_body(name=name, pos=[0, 0, 0])
+    fixture, touch = FIXTURE_BITS, HANDLE_BITS
+    for side, sign in (("l", 1.0), ("r", -1.0)):
+        frame.add_geom(name=f"{name}_wall_{side}", type=mujoco.mjtGeom.mjGEOM_BOX,
+                       size=[0.06, geom.wall_length / 2, h / 2 + 0.1],
+                       pos=[0, sign * (w / 2 + 0.01 + geom.wall_length / 2), h / 2 + 0.1],
+                       contype=fixture[0], conaffinity=fixture[1], rgba=[0.75, 0.72, 0.65, 1])
+    leaf = frame.add_body(name=f"{name}_leaf", pos=[0, w / 2, 0])
+    leaf.add_joint(name=f"{name}_leaf", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1],
+                   range=[0, geom.open_max * angle], limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+                   damping=1.0)
+    leaf.add_geom(name=f"{name}_leaf", type=mujoco.mjtGeom.mjGEOM_BOX,
+                  size=[t / 2, w / 2 - 0.005, h / 2 - 0.005], pos=[t / 2, -w / 2, h / 2],
+                  mass=geom.mass, contype=touch[0], conaffinity=touch[1], condim=3,
+                  rgba=[0.55, 0.4, 0.25, 1])
+    lever = leaf.add_body(name=f"{name}_handle",
+                          pos=[-0.05, -(w - geom.handle_inset), geom.handle_height])
+    lever.add_joint(name=f"{name}_handle", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[-1, 0, 0],
+                    range=[0, geom.handle_max * angle], limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+                    stiffness=geom.handle_stiffness, springref=-geom.handle_preload * angle,
+                    damping=0.02)
+    lever.add_geom(name=f"{name}_handle", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                   fromto=[0, 0, 0, 0, geom.handle_length, 0], size=[0.015, 0, 0], mass=0.1,
+                   contype=touch[0], conaffinity=touch[1], condim=3, priority=2,
+                   friction=[1.0, 0.005, 0.0001], rgba=[0.8, 0.75, 0.3, 1])
 
 
 def add_marker(spec: mujoco.MjSpec, name: str, half_xy: tuple[float, float],

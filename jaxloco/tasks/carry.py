@@ -34,19 +34,16 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from brax.envs.base import State
 from flax import struct
 from mujoco import mjx
 
 from jaxloco import math as jmath
 from jaxloco.sim import objects as obj
 from jaxloco.sim.env import SimInfo
-from jaxloco.tasks import curriculum, phases
-from jaxloco.tasks import rewards as R
+from jaxloco.tasks import curriculum
 from jaxloco.tasks.manipulation import (LOCOMOTION_TERMS, ManipulationConfig,  # noqa: F401
                                         ManipulationTask, Span, StageConfig, locomotion_terms)
 from jaxloco.tasks.rewards import Term
-from jaxloco.tasks.velocity import proprioception, proprioception_noise, with_noise
 
 PHASES = ("approach", "grasp", "lift", "carry", "place")
 APPROACH, GRASP, LIFT, CARRY, PLACE = range(len(PHASES))
@@ -160,27 +157,24 @@ class CarryTask(ManipulationTask):
 
     BOX, TABLE, TARGET = "box", "pick_table", "place_target"
     PHASE_NAMES = PHASES
+    OBJECT_LAYOUT = (("box_pos", 3), ("box_rot", 6), ("table", 3), ("target", 3))
+    CRITIC_LAYOUT = (("box_lin_vel", 3), ("box_ang_vel", 3), ("box_mass", 1),
+                     ("box_friction", 1))
+    NOISY = ("box_pos", "table", "target")
+    TASK_SIGNALS = ("base_xy", "stand_xy", "goal_xy", "hands_pos", "grips_pos",
+                    "hands_contact", "object_height_gain", "object_xy", "target_xy",
+                    "object_pos", "target_pos", "object_lin_vel", "dropped")
+    TASK_METRICS = ("box_to_target",)
     FAILURES = ("dropped", "fell", "into_table")
     BIN = ("box_mass", "box kg", (1.0, 2.75, 4.5, 6.25, 8.0))
 
     def __init__(self, config: CarryConfig = CarryConfig(), **kwargs):
         super().__init__(config, **kwargs)
-        n, feet = self.robot.num_joints, self.robot.num_feet
         self.box = obj.free_object_ids(self.mj_model, self.BOX)
         self._table_mocap = obj.mocap_index(self.mj_model, self.TABLE)
         self._target_mocap = obj.mocap_index(self.mj_model, self.TARGET)
         self._box_geom = np.array([self.box.geom])
-        self.policy_layout = (
-            ("base_lin_vel", 3), ("base_ang_vel", 3), ("projected_gravity", 3),
-            ("joint_pos", n), ("joint_vel", n), ("last_action", n),
-            ("box_pos", 3), ("box_rot", 6), ("table", 3), ("target", 3),
-            ("phase", len(PHASES)), ("hands_contact", len(self._hands)),
-        )
-        self.critic_extra_layout = (
-            ("box_lin_vel", 3), ("box_ang_vel", 3), ("box_mass", 1), ("box_friction", 1),
-            ("feet_contact", feet), ("base_height", 1), ("difficulty", 1),
-        )
-        R.check_table(config.rewards, set(self._signal_names()), num_phases=len(PHASES))
+        self._check_rewards()
 
     # ----------------------------------------------------------------- scene
 
@@ -315,13 +309,11 @@ class CarryTask(ManipulationTask):
             dropped=jnp.zeros((), bool), success_time=-jnp.ones(()))
         return info, self._observe(q, info, sim, sim.last_action, noise_key=None)
 
-    def _terminated(self, q: dict[str, jax.Array], info: CarryInfo) -> jax.Array:
-        done = self._placed(q, info) & (info.phase == PLACE)
-        return (self._fell(q, info) | done | self._dropped(q, info)
-                | self._in_table(q, info))
+    def _done(self, q: dict[str, jax.Array], info: CarryInfo) -> jax.Array:
+        return self._placed(q, info) & (info.phase == PLACE)
 
     def failures(self, q: dict[str, jax.Array], info: CarryInfo) -> dict[str, jax.Array]:
-        return {"dropped": info.dropped, "fell": self._fell(q, info),
+        return {"dropped": info.dropped | self._dropped(q, info), "fell": self._fell(q, info),
                 "into_table": self._in_table(q, info)}
 
     def _reached(self, q: dict[str, jax.Array], info: CarryInfo) -> jax.Array:
@@ -343,9 +335,7 @@ class CarryTask(ManipulationTask):
         success when the place phase's goal (resting on the target) is reached."""
         reached = self._reached(q, info)
         lost = (info.phase == LIFT) & ~jnp.all(q["hands_contact"])
-        phase = phases.advance(info.phase, reached, jnp.where(lost, GRASP, -1))
-        success = (info.phase == PLACE) & reached[PLACE] & ~info.succeeded
-        return phase, success
+        return self._advance(info, reached, jnp.where(lost, GRASP, -1))
 
     def update_info(self, q: dict[str, jax.Array], info: CarryInfo, t: jax.Array
                     ) -> tuple[CarryInfo, jax.Array]:
@@ -358,69 +348,31 @@ class CarryTask(ManipulationTask):
             succeeded=info.succeeded | success, dropped=info.dropped | dropped,
             success_time=jnp.where(success, t, info.success_time)), success
 
-    def _task_step(self, state: State, data: mjx.Data, q: dict[str, jax.Array],
-                   action: jax.Array, sim: SimInfo, terminated: jax.Array, rng: jax.Array
-                   ) -> tuple[CarryInfo, dict[str, jax.Array], jax.Array, dict[str, jax.Array]]:
-        cfg = self.config
-        before: CarryInfo = state.info["task"]
-        t = (sim.step - sim.first_step).astype(jnp.float32) * cfg.ctrl_dt
-        info, success = self.update_info(q, before, t)
-        dropped = info.dropped & ~before.dropped
-        signals = self._signals(q, info, action, sim.last_action, success, dropped,
-                                terminated & ~success)
-        values = R.evaluate(cfg.rewards, signals)
-        reward, weighted = R.aggregate(cfg.rewards, values, cfg.ctrl_dt, phase=info.phase)
-        ended = (terminated | (sim.step >= self.episode_steps)).astype(jnp.float32)
-        metrics = {f"reward/{k}": v for k, v in weighted.items()}
-        metrics.update(self.outcome_metrics(q, info, success, ended))
-        metrics.update({
-            "box_to_target": jnp.linalg.norm(q["box_pos"][:2] - info.target[:2]),
-            "base_height": q["base_height"],
-        })
-        obs = self._observe(q, info, sim, action,
-                            noise_key=rng if cfg.noise.enabled else None)
-        return info, obs, reward, metrics
-
     # ----------------------------------------------------------------- observations
 
     def _goal_xy(self, q: dict[str, jax.Array], info: CarryInfo) -> jax.Array:
         """Where the robot should be heading: the box until it is lifted, then the target."""
         return jnp.where(info.phase >= CARRY, info.target[:2], q["box_pos"][:2])
 
-    def _observe(self, q: dict[str, jax.Array], info: CarryInfo, sim: SimInfo,
-                 last_action: jax.Array, noise_key: jax.Array | None) -> dict[str, jax.Array]:
+    def _object_parts(self, q: dict[str, jax.Array], info: CarryInfo) -> dict[str, jax.Array]:
         rot, base = q["rot"], q["base_pos"]
-        parts = {
-            **proprioception(q, sim.rand.joint_offset, self.default_pose, last_action),
+        return {
             "box_pos": obj.in_frame(q["box_pos"], base, rot),
             "box_rot": obj.rot6(rot.T @ q["box_rot"]),
             "table": obj.in_frame(info.table, base, rot),
             "target": obj.in_frame(info.target, base, rot),
-            "phase": phases.one_hot(info.phase, len(PHASES)),
-            "hands_contact": q["hands_contact"].astype(jnp.float32),
         }
-        clean = jnp.concatenate([parts[name] for name, _ in self.policy_layout])
-        noisy = clean
-        if noise_key is not None:
-            placed = self.config.object_noise
-            scale = {**proprioception_noise(self.config.noise), "box_pos": placed,
-                     "table": placed, "target": placed}
-            noisy = with_noise(clean, self.policy_layout, scale, noise_key)
-        extra = {
-            "box_lin_vel": rot.T @ q["box_lin_vel"], "box_ang_vel": rot.T @ q["box_ang_vel"],
-            "box_mass": info.box_mass[None], "box_friction": info.box_friction[None],
-            "feet_contact": q["feet_contact"].astype(jnp.float32),
-            "base_height": q["base_height"][None], "difficulty": self.difficulty(info.stage)[None],
-        }
-        critic = jnp.concatenate([clean] + [extra[name] for name, _ in self.critic_extra_layout])
-        return {"state": noisy, "privileged_state": critic}
+
+    def _critic_parts(self, q: dict[str, jax.Array], info: CarryInfo) -> dict[str, jax.Array]:
+        rot = q["rot"]
+        return {"box_lin_vel": rot.T @ q["box_lin_vel"], "box_ang_vel": rot.T @ q["box_ang_vel"],
+                "box_mass": info.box_mass[None], "box_friction": info.box_friction[None]}
 
     # ----------------------------------------------------------------- rewards
 
-    def _signals(self, q: dict[str, jax.Array], info: CarryInfo, action: jax.Array,
-                 last_action: jax.Array, success: jax.Array, dropped: jax.Array,
-                 failed: jax.Array) -> dict[str, jax.Array]:
-        """The quantities reward terms read, under their argument names."""
+    def _task_signals(self, q: dict[str, jax.Array], info: CarryInfo, before: CarryInfo
+                      ) -> dict[str, jax.Array]:
+        """The quantities the carry terms read, under their argument names."""
         box = q["box_pos"]
         half_y = self.config.layout.box_half_size[1]
         left = jnp.stack([-jnp.sin(q["yaw"]), jnp.cos(q["yaw"]), 0.0])
@@ -430,39 +382,21 @@ class CarryTask(ManipulationTask):
         grips = box + (half_y + radius) * self._hand_sign[:, None] * left
         away = q["base_pos"][:2] - box[:2]
         away = away / jnp.maximum(jnp.linalg.norm(away), 1e-6)
-        signals = {
+        return {
             "base_xy": q["base_pos"][:2],
             "stand_xy": box[:2] + 0.8 * self.config.phase.reach_distance * away,
-            "yaw": q["yaw"], "goal_xy": self._goal_xy(q, info),
+            "goal_xy": self._goal_xy(q, info),
             "hands_pos": q["hands_pos"], "grips_pos": grips,
             "hands_contact": q["hands_contact"],
             "object_height_gain": box[2] - info.box_start_z,
             "object_xy": box[:2], "target_xy": info.target[:2],
             "object_pos": box, "target_pos": info.target,
-            "object_lin_vel": q["box_lin_vel"],
-            "success": success, "dropped": dropped,
-            "ang_vel": q["base_ang_vel"], "projected_gravity": q["projected_gravity"],
-            "action": action, "last_action": last_action,
-            "joint_pos": q["joint_pos"], "joint_acc": q["joint_acc"], "torque": q["torque"],
-            "lower": jnp.asarray(self.ids.soft_lower), "upper": jnp.asarray(self.ids.soft_upper),
-            "default_pos": self.default_pose, "foot_vel_xy": q["feet_vel"][:, :2],
-            "in_contact": q["feet_contact"], "terminated": failed,
+            "object_lin_vel": q["box_lin_vel"], "dropped": info.dropped & ~before.dropped,
         }
-        signals.update({f"mask/{g}": m for g, m in self.masks.items()})
-        return signals
 
-    def _signal_names(self) -> list[str]:
-        fixed = ["base_xy", "stand_xy", "yaw", "goal_xy", "hands_pos", "grips_pos",
-                 "hands_contact", "object_height_gain", "object_xy", "target_xy", "object_pos",
-                 "target_pos", "object_lin_vel", "success", "dropped", "ang_vel",
-                 "projected_gravity", "action", "last_action", "joint_pos", "joint_acc",
-                 "torque", "lower", "upper", "default_pos", "foot_vel_xy", "in_contact",
-                 "terminated"]
-        return fixed + [f"mask/{g}" for g in self.masks]
-
-    def metric_names(self) -> list[str]:
-        return ([f"reward/{k}" for k, t in self.config.rewards.items() if t.weight != 0.0]
-                + self.outcome_metric_names() + ["box_to_target", "base_height"])
+    def _task_metrics(self, q: dict[str, jax.Array], info: CarryInfo, ended: jax.Array
+                      ) -> dict[str, jax.Array]:
+        return {"box_to_target": jnp.linalg.norm(q["box_pos"][:2] - info.target[:2])}
 
     def export_meta(self) -> dict[str, Any]:
         lay = self.config.layout

@@ -4,9 +4,14 @@ locomotion-quality rows of a velocity reward table, and the choice between end-t
 hierarchical training (``jaxloco.tasks.hierarchy``).
 
 A task subclasses ``ManipulationTask`` and defines its objects (``add_to_scene``,
-``_scene_reset``, ``_task_model``), phases (``PHASE_NAMES``, ``update_info``), observations
-(``_observe``), rewards and failures (``FAILURES``, ``failures``). Its info dataclass carries at least ``phase``, ``max_phase``,
-``stage``, ``success_rate``, ``succeeded`` and ``success_time``.
+``_scene_reset``, ``_task_model``), phases and success (``PHASE_NAMES``, ``update_info``,
+``_done``), failures (``FAILURES``, ``failures``), what it observes of its objects
+(``OBJECT_LAYOUT``, ``CRITIC_LAYOUT``, ``NOISY``, ``_object_parts``, ``_critic_parts``),
+the signals its reward terms read (``TASK_SIGNALS``, ``_task_signals``) and its own
+metrics (``TASK_METRICS``, ``_task_metrics``); the step, the observation assembly, the
+terminations and the locomotion signals are this class's. Its info dataclass carries at
+least ``phase``, ``max_phase``, ``stage``, ``success_rate``, ``succeeded`` and
+``success_time``.
 
 Evaluation by episodes (``jaxloco.evaluation.manipulation``) reads, besides those fields:
 ``FAILURES`` (names of the ways an episode fails, in the order a report counts them) and
@@ -25,12 +30,14 @@ import numpy as np
 from brax.envs.base import State
 
 from jaxloco.sim import objects as obj
-from jaxloco.sim.env import RobotEnv, SimConfig
-from jaxloco.tasks import curriculum
+from jaxloco.sim.env import RobotEnv, SimConfig, SimInfo
+from jaxloco.tasks import curriculum, phases
+from jaxloco.tasks import rewards as R
 from jaxloco.tasks.hierarchy import HierarchyConfig, Walker
 from jaxloco.tasks.rewards import Term
 from jaxloco.tasks.velocity import (NoiseConfig, TerminationConfig, fell,
-                                    isaac_humanoid_rewards, proprioception)
+                                    isaac_humanoid_rewards, proprioception,
+                                    proprioception_noise, with_noise)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -72,6 +79,9 @@ class ManipulationConfig(SimConfig):
 LOCOMOTION_TERMS = ("ang_vel_xy_l2", "flat_orientation_l2", "action_rate_l2", "dof_acc_l2",
                     "dof_torques_l2", "dof_pos_limits", "feet_slide", "joint_deviation_hip",
                     "joint_deviation_torso", "termination_penalty")
+LOCOMOTION_SIGNALS = ("yaw", "ang_vel", "projected_gravity", "action", "last_action",
+                      "joint_pos", "joint_acc", "torque", "lower", "upper", "default_pos",
+                      "foot_vel_xy", "in_contact", "terminated", "success")
 
 
 def locomotion_terms(table: dict[str, Term] | None = None) -> dict[str, Term]:
@@ -84,6 +94,14 @@ class ManipulationTask(RobotEnv):
     """The shared part of the loco-manipulation tasks (see the module docstring)."""
 
     PHASE_NAMES: tuple[str, ...] = ()
+    OBJECT_LAYOUT: tuple[tuple[str, int], ...] = ()
+    """The task's observation parts between the proprioception and (phase, hands_contact)."""
+    CRITIC_LAYOUT: tuple[tuple[str, int], ...] = ()
+    """Its privileged parts, before (feet_contact, base_height, difficulty)."""
+    NOISY: tuple[str, ...] = ()
+    """Parts of OBJECT_LAYOUT observed with ``object_noise``."""
+    TASK_SIGNALS: tuple[str, ...] = ()
+    TASK_METRICS: tuple[str, ...] = ()
     FAILURES: tuple[str, ...] = ("fell",)
     BIN: tuple[str, str, tuple[float, ...]] = ("", "", ())
     """(info field, label, bin edges) that the evaluation tabulates success by."""
@@ -104,6 +122,21 @@ class ManipulationTask(RobotEnv):
                                     for g in self.robot.colliders["hands"]], np.float32)
         h = config.hierarchy
         self.walker = Walker.load(h.walker, self.robot, h) if h.walker else None
+        n = self.robot.num_joints
+        self.policy_layout = (
+            ("base_lin_vel", 3), ("base_ang_vel", 3), ("projected_gravity", 3),
+            ("joint_pos", n), ("joint_vel", n), ("last_action", n),
+            *self.OBJECT_LAYOUT,
+            ("phase", len(self.PHASE_NAMES)), ("hands_contact", len(self._hands)),
+        )
+        self.critic_extra_layout = (*self.CRITIC_LAYOUT, ("feet_contact", self.robot.num_feet),
+                                    ("base_height", 1), ("difficulty", 1))
+
+    def _check_rewards(self) -> None:
+        """The reward table reads only signals this task has and names only its phases
+        (called by the task once its own ids are set)."""
+        R.check_table(self.config.rewards, set(self._signal_names()),
+                      num_phases=len(self.PHASE_NAMES))
 
     # ----------------------------------------------------------------- actions
 
@@ -178,6 +211,114 @@ class ManipulationTask(RobotEnv):
     def failures(self, q: dict[str, jax.Array], info: Any) -> dict[str, jax.Array]:
         """The ways an episode fails, measured now, under the names of ``FAILURES``."""
         return {"fell": self._fell(q, info)}
+
+    def _done(self, q: dict[str, jax.Array], info: Any) -> jax.Array:
+        """The task's success ends the episode (measured on the state the step reached)."""
+        raise NotImplementedError
+
+    def _terminated(self, q: dict[str, jax.Array], info: Any) -> jax.Array:
+        failed = self.failures(q, info)
+        return self._done(q, info) | jnp.any(jnp.stack(list(failed.values())))
+
+    def _advance(self, info: Any, reached: jax.Array, back_to: jax.Array | None = None
+                 ) -> tuple[jax.Array, jax.Array]:
+        """(the next phase, success): one phase on when the current phase's goal is reached
+        (``phases.advance``); success when the last phase's goal is reached in it."""
+        last = len(self.PHASE_NAMES) - 1
+        phase = phases.advance(info.phase, reached, back_to)
+        return phase, (info.phase == last) & reached[last] & ~info.succeeded
+
+    # ----------------------------------------------------------------- step
+
+    def _task_step(self, state: State, data: Any, q: dict[str, jax.Array], action: jax.Array,
+                   sim: SimInfo, terminated: jax.Array, rng: jax.Array
+                   ) -> tuple[Any, dict[str, jax.Array], jax.Array, dict[str, jax.Array]]:
+        cfg = self.config
+        before = state.info["task"]
+        t = (sim.step - sim.first_step).astype(jnp.float32) * cfg.ctrl_dt
+        info, success = self.update_info(q, before, t)
+        signals = {**self._locomotion_signals(q, action, sim.last_action, success,
+                                              terminated & ~success),
+                   **self._task_signals(q, info, before)}
+        values = R.evaluate(cfg.rewards, signals)
+        reward, weighted = R.aggregate(cfg.rewards, values, cfg.ctrl_dt, phase=info.phase)
+        ended = (terminated | (sim.step >= self.episode_steps)).astype(jnp.float32)
+        metrics = {f"reward/{k}": v for k, v in weighted.items()}
+        metrics.update(self.outcome_metrics(q, info, success, ended))
+        metrics.update(self._task_metrics(q, info, ended))
+        metrics["base_height"] = q["base_height"]
+        obs = self._observe(q, info, sim, action,
+                            noise_key=rng if cfg.noise.enabled else None)
+        return info, obs, reward, metrics
+
+    def _task_signals(self, q: dict[str, jax.Array], info: Any, before: Any
+                      ) -> dict[str, jax.Array]:
+        """The task's own signals (``TASK_SIGNALS``) for its reward terms; ``before`` is the
+        info of the step before."""
+        raise NotImplementedError
+
+    def _task_metrics(self, q: dict[str, jax.Array], info: Any, ended: jax.Array
+                      ) -> dict[str, jax.Array]:
+        """The task's own per-step metrics (``TASK_METRICS``)."""
+        return {}
+
+    def _locomotion_signals(self, q: dict[str, jax.Array], action: jax.Array,
+                            last_action: jax.Array, success: jax.Array, failed: jax.Array
+                            ) -> dict[str, jax.Array]:
+        """The robot's signals (``LOCOMOTION_SIGNALS``, the joint-group masks) that the
+        locomotion-quality terms and the completion bonus read."""
+        signals = {
+            "yaw": q["yaw"], "ang_vel": q["base_ang_vel"],
+            "projected_gravity": q["projected_gravity"],
+            "action": action, "last_action": last_action,
+            "joint_pos": q["joint_pos"], "joint_acc": q["joint_acc"], "torque": q["torque"],
+            "lower": jnp.asarray(self.ids.soft_lower), "upper": jnp.asarray(self.ids.soft_upper),
+            "default_pos": self.default_pose, "foot_vel_xy": q["feet_vel"][:, :2],
+            "in_contact": q["feet_contact"], "terminated": failed, "success": success,
+        }
+        signals.update({f"mask/{g}": m for g, m in self.masks.items()})
+        return signals
+
+    def _signal_names(self) -> list[str]:
+        return (list(LOCOMOTION_SIGNALS) + list(self.TASK_SIGNALS)
+                + [f"mask/{g}" for g in self.masks])
+
+    def metric_names(self) -> list[str]:
+        return ([f"reward/{k}" for k, t in self.config.rewards.items() if t.weight != 0.0]
+                + self.outcome_metric_names() + list(self.TASK_METRICS) + ["base_height"])
+
+    # ----------------------------------------------------------------- observations
+
+    def _object_parts(self, q: dict[str, jax.Array], info: Any) -> dict[str, jax.Array]:
+        """The task's observation parts (``OBJECT_LAYOUT``), clean."""
+        raise NotImplementedError
+
+    def _critic_parts(self, q: dict[str, jax.Array], info: Any) -> dict[str, jax.Array]:
+        """The task's privileged parts (``CRITIC_LAYOUT``)."""
+        raise NotImplementedError
+
+    def _observe(self, q: dict[str, jax.Array], info: Any, sim: SimInfo,
+                 last_action: jax.Array, noise_key: jax.Array | None) -> dict[str, jax.Array]:
+        """Policy (noisy) and critic (clean + privileged) observations, in the layouts."""
+        parts = {
+            **proprioception(q, sim.rand.joint_offset, self.default_pose, last_action),
+            **self._object_parts(q, info),
+            "phase": phases.one_hot(info.phase, len(self.PHASE_NAMES)),
+            "hands_contact": q["hands_contact"].astype(jnp.float32),
+        }
+        clean = jnp.concatenate([parts[name] for name, _ in self.policy_layout])
+        noisy = clean
+        if noise_key is not None:
+            scale = {**proprioception_noise(self.config.noise),
+                     **{name: self.config.object_noise for name in self.NOISY}}
+            noisy = with_noise(clean, self.policy_layout, scale, noise_key)
+        extra = {
+            **self._critic_parts(q, info),
+            "feet_contact": q["feet_contact"].astype(jnp.float32),
+            "base_height": q["base_height"][None], "difficulty": self.difficulty(info.stage)[None],
+        }
+        critic = jnp.concatenate([clean] + [extra[name] for name, _ in self.critic_extra_layout])
+        return {"state": noisy, "privileged_state": critic}
 
     def outcome_metrics(self, q: dict[str, jax.Array], info: Any, success: jax.Array,
                         ended: jax.Array) -> dict[str, jax.Array]:

@@ -32,19 +32,15 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from brax.envs.base import State
 from flax import struct
 from mujoco import mjx
 
 from jaxloco import math as jmath
 from jaxloco.sim import objects as obj
 from jaxloco.sim.env import SimInfo
-from jaxloco.tasks import phases
-from jaxloco.tasks import rewards as R
 from jaxloco.tasks.manipulation import (ManipulationConfig, ManipulationTask, Span,
                                         locomotion_terms)
 from jaxloco.tasks.rewards import Term
-from jaxloco.tasks.velocity import proprioception, proprioception_noise, with_noise
 
 PHASES = ("approach", "grasp", "push", "park")
 APPROACH, GRASP, PUSH, PARK = range(len(PHASES))
@@ -149,12 +145,19 @@ class PushTask(ManipulationTask):
 
     CART, GOAL = "cart", "goal"
     PHASE_NAMES = PHASES
+    OBJECT_LAYOUT = (("handle_pos", 3), ("cart_rot", 6), ("cart_lin_vel", 3), ("goal", 3),
+                     ("goal_heading", 2))
+    CRITIC_LAYOUT = (("cart_ang_vel", 3), ("cart_mass", 1), ("rolling", 1), ("grip_share", 1))
+    NOISY = ("handle_pos", "goal")
+    TASK_SIGNALS = ("base_xy", "stand_xy", "goal_xy", "cart_goal_xy", "hands_pos",
+                    "grips_pos", "hands_contact", "object_xy", "object_lin_vel", "object_yaw",
+                    "target_yaw", "object_lin_acc")
+    TASK_METRICS = ("cart_to_goal", "grip_share", "grip_share@w")
     FAILURES = ("fell", "into_cart", "tipped", "lost_cart")
     BIN = ("cart_mass", "cart kg", (8.0, 13.5, 19.0, 24.5, 30.0))
 
     def __init__(self, config: PushConfig = PushConfig(), **kwargs):
         super().__init__(config, **kwargs)
-        n, feet = self.robot.num_joints, self.robot.num_feet
         m = self.mj_model
         self.cart = obj.free_object_ids(m, self.CART)
         self._handle = np.array([m.geom(f"{self.CART}_handle").id])
@@ -166,17 +169,7 @@ class PushTask(ManipulationTask):
         self._goal_mocap = obj.mocap_index(m, self.GOAL)
         g = config.layout.cart
         self._bar = np.array([-g.platform_half[0], 0.0, g.handle_height], np.float32)
-        self.policy_layout = (
-            ("base_lin_vel", 3), ("base_ang_vel", 3), ("projected_gravity", 3),
-            ("joint_pos", n), ("joint_vel", n), ("last_action", n),
-            ("handle_pos", 3), ("cart_rot", 6), ("cart_lin_vel", 3), ("goal", 3),
-            ("goal_heading", 2), ("phase", len(PHASES)), ("hands_contact", len(self._hands)),
-        )
-        self.critic_extra_layout = (
-            ("cart_ang_vel", 3), ("cart_mass", 1), ("rolling", 1), ("grip_share", 1),
-            ("feet_contact", feet), ("base_height", 1), ("difficulty", 1),
-        )
-        R.check_table(config.rewards, set(self._signal_names()), num_phases=len(PHASES))
+        self._check_rewards()
 
     # ----------------------------------------------------------------- scene
 
@@ -285,10 +278,8 @@ class PushTask(ManipulationTask):
             success_time=-jnp.ones(()))
         return info, self._observe(q, info, sim, sim.last_action, noise_key=None)
 
-    def _terminated(self, q: dict[str, jax.Array], info: PushInfo) -> jax.Array:
-        done = (info.phase == PARK) & self._parked(q, info)
-        failed = self.failures(q, info)
-        return done | failed["fell"] | failed["into_cart"] | failed["tipped"] | failed["lost_cart"]
+    def _done(self, q: dict[str, jax.Array], info: PushInfo) -> jax.Array:
+        return (info.phase == PARK) & self._parked(q, info)
 
     def next_phase(self, q: dict[str, jax.Array], info: PushInfo
                    ) -> tuple[jax.Array, jax.Array]:
@@ -304,9 +295,7 @@ class PushTask(ManipulationTask):
             self._parked(q, info),
         ])
         lost = (info.phase >= PUSH) & ~jnp.any(q["hands_contact"])
-        phase = phases.advance(info.phase, reached, jnp.where(lost, GRASP, -1))
-        success = (info.phase == PARK) & reached[PARK] & ~info.succeeded
-        return phase, success
+        return self._advance(info, reached, jnp.where(lost, GRASP, -1))
 
     def _count_grip(self, q: dict[str, jax.Array], info: PushInfo) -> PushInfo:
         """The grip bookkeeping of a step: counted from the step the grasp is reached."""
@@ -325,66 +314,28 @@ class PushTask(ManipulationTask):
                             succeeded=info.succeeded | success,
                             success_time=jnp.where(success, t, info.success_time)), success
 
-    def _task_step(self, state: State, data: mjx.Data, q: dict[str, jax.Array],
-                   action: jax.Array, sim: SimInfo, terminated: jax.Array, rng: jax.Array
-                   ) -> tuple[PushInfo, dict[str, jax.Array], jax.Array, dict[str, jax.Array]]:
-        cfg = self.config
-        t = (sim.step - sim.first_step).astype(jnp.float32) * cfg.ctrl_dt
-        info, success = self.update_info(q, state.info["task"], t)
-        signals = self._signals(q, info, action, sim.last_action, success,
-                                terminated & ~success)
-        values = R.evaluate(cfg.rewards, signals)
-        reward, weighted = R.aggregate(cfg.rewards, values, cfg.ctrl_dt, phase=info.phase)
-        ended = (terminated | (sim.step >= self.episode_steps)).astype(jnp.float32)
-        metrics = {f"reward/{k}": v for k, v in weighted.items()}
-        metrics.update(self.outcome_metrics(q, info, success, ended))
-        metrics.update({
-            "cart_to_goal": jnp.linalg.norm(q["cart_pos"][:2] - info.goal[:2]),
-            "grip_share": self._grip_share(info), "grip_share@w": ended,
-            "base_height": q["base_height"],
-        })
-        obs = self._observe(q, info, sim, action,
-                            noise_key=rng if cfg.noise.enabled else None)
-        return info, obs, reward, metrics
-
     # ----------------------------------------------------------------- observations
 
-    def _observe(self, q: dict[str, jax.Array], info: PushInfo, sim: SimInfo,
-                 last_action: jax.Array, noise_key: jax.Array | None) -> dict[str, jax.Array]:
+    def _object_parts(self, q: dict[str, jax.Array], info: PushInfo) -> dict[str, jax.Array]:
         rot, base = q["rot"], q["base_pos"]
         relative = info.goal_yaw - q["yaw"]
-        parts = {
-            **proprioception(q, sim.rand.joint_offset, self.default_pose, last_action),
+        return {
             "handle_pos": obj.in_frame(q["handle_pos"], base, rot),
             "cart_rot": obj.rot6(rot.T @ q["cart_rot"]),
             "cart_lin_vel": rot.T @ q["cart_lin_vel"],
             "goal": obj.in_frame(info.goal, base, rot),
             "goal_heading": jnp.stack([jnp.cos(relative), jnp.sin(relative)]),
-            "phase": phases.one_hot(info.phase, len(PHASES)),
-            "hands_contact": q["hands_contact"].astype(jnp.float32),
         }
-        clean = jnp.concatenate([parts[name] for name, _ in self.policy_layout])
-        noisy = clean
-        if noise_key is not None:
-            placed = self.config.object_noise
-            scale = {**proprioception_noise(self.config.noise), "handle_pos": placed,
-                     "goal": placed}
-            noisy = with_noise(clean, self.policy_layout, scale, noise_key)
-        extra = {
-            "cart_ang_vel": rot.T @ q["cart_ang_vel"], "cart_mass": info.cart_mass[None],
-            "rolling": info.rolling[None], "grip_share": self._grip_share(info)[None],
-            "feet_contact": q["feet_contact"].astype(jnp.float32),
-            "base_height": q["base_height"][None], "difficulty": self.difficulty(info.stage)[None],
-        }
-        critic = jnp.concatenate([clean] + [extra[name] for name, _ in self.critic_extra_layout])
-        return {"state": noisy, "privileged_state": critic}
+
+    def _critic_parts(self, q: dict[str, jax.Array], info: PushInfo) -> dict[str, jax.Array]:
+        return {"cart_ang_vel": q["rot"].T @ q["cart_ang_vel"], "cart_mass": info.cart_mass[None],
+                "rolling": info.rolling[None], "grip_share": self._grip_share(info)[None]}
 
     # ----------------------------------------------------------------- rewards
 
-    def _signals(self, q: dict[str, jax.Array], info: PushInfo, action: jax.Array,
-                 last_action: jax.Array, success: jax.Array, failed: jax.Array
-                 ) -> dict[str, jax.Array]:
-        """The quantities reward terms read, under their argument names."""
+    def _task_signals(self, q: dict[str, jax.Array], info: PushInfo, before: PushInfo
+                      ) -> dict[str, jax.Array]:
+        """The quantities the push terms read, under their argument names."""
         half_width = self.config.layout.cart.handle_half_width
         cart_left = q["cart_rot"][:, 1]
         # Grip points on the bar, 30% in from its ends; the left hand's on the cart's left
@@ -393,35 +344,19 @@ class PushTask(ManipulationTask):
         forward = q["cart_rot"][:2, 0]
         stand = q["handle_pos"][:2] - 0.8 * self.config.phase.reach_distance * forward
         goal_xy = jnp.where(info.phase >= PUSH, info.goal[:2], q["handle_pos"][:2])
-        signals = {
-            "base_xy": q["base_pos"][:2], "stand_xy": stand, "yaw": q["yaw"],
+        return {
+            "base_xy": q["base_pos"][:2], "stand_xy": stand,
             "goal_xy": goal_xy, "cart_goal_xy": info.goal[:2],
             "hands_pos": q["hands_pos"], "grips_pos": grips, "hands_contact": q["hands_contact"],
             "object_xy": q["cart_pos"][:2], "object_lin_vel": q["cart_lin_vel"],
             "object_yaw": q["cart_yaw"], "target_yaw": info.goal_yaw,
-            "object_lin_acc": q["cart_lin_acc"], "success": success,
-            "ang_vel": q["base_ang_vel"], "projected_gravity": q["projected_gravity"],
-            "action": action, "last_action": last_action,
-            "joint_pos": q["joint_pos"], "joint_acc": q["joint_acc"], "torque": q["torque"],
-            "lower": jnp.asarray(self.ids.soft_lower), "upper": jnp.asarray(self.ids.soft_upper),
-            "default_pos": self.default_pose, "foot_vel_xy": q["feet_vel"][:, :2],
-            "in_contact": q["feet_contact"], "terminated": failed,
+            "object_lin_acc": q["cart_lin_acc"],
         }
-        signals.update({f"mask/{g}": m for g, m in self.masks.items()})
-        return signals
 
-    def _signal_names(self) -> list[str]:
-        fixed = ["base_xy", "stand_xy", "yaw", "goal_xy", "cart_goal_xy", "hands_pos",
-                 "grips_pos", "hands_contact", "object_xy", "object_lin_vel", "object_yaw",
-                 "target_yaw", "object_lin_acc", "success", "ang_vel", "projected_gravity",
-                 "action", "last_action", "joint_pos", "joint_acc", "torque", "lower", "upper",
-                 "default_pos", "foot_vel_xy", "in_contact", "terminated"]
-        return fixed + [f"mask/{g}" for g in self.masks]
-
-    def metric_names(self) -> list[str]:
-        return ([f"reward/{k}" for k, t in self.config.rewards.items() if t.weight != 0.0]
-                + self.outcome_metric_names()
-                + ["cart_to_goal", "grip_share", "grip_share@w", "base_height"])
+    def _task_metrics(self, q: dict[str, jax.Array], info: PushInfo, ended: jax.Array
+                      ) -> dict[str, jax.Array]:
+        return {"cart_to_goal": jnp.linalg.norm(q["cart_pos"][:2] - info.goal[:2]),
+                "grip_share": self._grip_share(info), "grip_share@w": ended}
 
     def export_meta(self) -> dict[str, Any]:
         return {**super().export_meta(), "task": "push",

@@ -241,6 +241,20 @@ def object_acc_l2(object_lin_acc: jnp.ndarray) -> jnp.ndarray:
     return jnp.sum(jnp.square(object_lin_acc), axis=-1)
 
 
+def nearest_hand_to_point_exp(hands_pos: jnp.ndarray, point: jnp.ndarray, std: float = 0.2
+                              ) -> jnp.ndarray:
+    """exp(-min over hands |hand - point|^2 / std^2): one hand (either) at a point such as a
+    door's lever. [..., H, 3], [..., 3]."""
+    d2 = jnp.sum(jnp.square(hands_pos - point[..., None, :]), axis=-1)
+    return jnp.exp(-jnp.min(d2, axis=-1) / std**2)
+
+
+def joint_opening_clipped(angle: jnp.ndarray, target: jnp.ndarray) -> jnp.ndarray:
+    """clip(angle / target, 0, 1): how far a joint of the scene (a lever, a door's hinge) has
+    turned towards the angle the task needs. [...]."""
+    return jnp.clip(angle / target, 0.0, 1.0)
+
+
 def task_success(success: jnp.ndarray) -> jnp.ndarray:
     """1 on the step the task succeeds (its completion bonus), else 0. [...]."""
     return success.astype(jnp.float32)

@@ -1,0 +1,36 @@
+"""g1_open_door: the Unitree G1 walks to a door, turns its lever handle (at 1.0 m) past the
+latch, pushes the 0.9 m, 8 kg door open (it opens away from the robot) and walks through the
+doorway (``jaxloco.tasks.door``).
+
+The hands are Menagerie's hand capsules (the ``hands`` collider set); the hinge's damping and
+spring and the latch are drawn per episode, by stage. Locomotion-quality terms from the G1
+velocity table; per-episode randomisation as on g1_carry_box. Whole-body policy by default;
+``env.hierarchy.walker=PATH`` (a g1_flat policy.npz) trains only the arms and the walker's
+velocity command.
+"""
+
+from __future__ import annotations
+
+from envs.g1_rough import G1_TERMINATION, isaac_g1_rewards
+from jaxloco.sim.randomization import RandomizationConfig
+from jaxloco.sim.robot import PhysicsConfig
+from jaxloco.tasks import TaskSpec, register
+from jaxloco.tasks.door import DoorConfig, DoorTask, door_rewards
+
+
+def default_config() -> DoorConfig:
+    return DoorConfig(
+        robot="g1",
+        physics=PhysicsConfig(colliders=("hands",), joint_frictionloss=0.1),
+        termination=G1_TERMINATION,
+        rewards=door_rewards(isaac_g1_rewards()),
+        episode_length_s=20.0,
+        randomization_enabled=True,
+        randomization=RandomizationConfig(added_base_mass=(-3.0, 3.0),
+                                          push_velocity=(0.2, 0.5)))
+
+
+TASK = register(TaskSpec(
+    name="g1_open_door", env_class=DoorTask, config=default_config,
+    ppo={"num_envs": 8192, "num_iterations": 6000},
+    description="Unitree G1 unlatches a door, pushes it open and walks through (phases)"))
