@@ -4,8 +4,10 @@
 
 --policy takes a policy.npz or a run directory (its policy.npz). Prints a table per command
 and writes JSON with tracking errors, fall rate, episode length, distance and reward sums.
-A loco-manipulation task (g1_carry_box) is evaluated by episode outcomes instead: success,
-time to success, drops, falls and the phase reached, overall and per box-mass bin.
+A loco-manipulation task (g1_carry_box, g1_push_cart, g1_open_door) is evaluated by episode
+outcomes instead: success, time to success, each of the task's failures and the phase
+reached, overall and per bin of its object (box or cart mass, door damping); a hierarchical
+policy file runs with the walking policy it embeds.
 """
 
 from __future__ import annotations
@@ -142,6 +144,10 @@ def _check_policy(policy, env, path, name) -> bool:
     if env.observation_size["state"][0] != policy.weights[0][0].shape[0]:
         print(f"error: {path} expects {policy.weights[0][0].shape[0]} observations, {name} "
               f"gives {env.observation_size['state'][0]}", file=sys.stderr)
+        return False
+    if env.action_size != policy.weights[-1][0].shape[1]:
+        print(f"error: {path} outputs {policy.weights[-1][0].shape[1]} actions, {name} takes "
+              f"{env.action_size}", file=sys.stderr)
         return False
     if (policy.meta["robot"], policy.joint_names) != (env.robot.name, list(env.robot.joint_names)):
         print(f"error: {path} drives robot {policy.meta['robot']!r}, {name} simulates "

@@ -121,16 +121,16 @@ def test_reset_layout(door_env, door_rollout):
     s = door_rollout[0]
     info, qpos = s.info["task"], np.asarray(s.pipeline_state.qpos)
     for i in range(N):
-        # stage 0: the doorway 0.9 m straight ahead, 0.2 m to the robot's right, facing it;
-        # no latch; the door closed
-        np.testing.assert_allclose(qpos[i, :2], [-0.9, 0.2], atol=1e-5)
+        # stage 0: the doorway 0.9 m straight ahead, 0.2 m to the robot's left (the robot
+        # before the lever), facing it; no latch; the door closed
+        np.testing.assert_allclose(qpos[i, :2], [-0.9, -0.2], atol=1e-5)
         np.testing.assert_allclose(qpos[i, 3:7], [1, 0, 0, 0], atol=1e-6)
         assert not bool(info.latched[i]) and qpos[i, door_env._leaf_q] == 0.0
         start = sum(n for name, n in door_env.policy_layout if name not in (
             "door_frame", "door_heading", "door_angle", "handle_angle", "phase",
             "hands_contact"))
         np.testing.assert_allclose(s.obs["state"][i, start:start + 5],
-                                   [0.9, -0.2, -qpos[i, 2], 1.0, 0.0], atol=1e-4)
+                                   [0.9, 0.2, -qpos[i, 2], 1.0, 0.0], atol=1e-4)
     assert s.obs["state"].shape == (N, 113) and s.obs["privileged_state"].shape == (N, 120)
 
 
@@ -184,8 +184,26 @@ def test_latch_phases_success_and_failures_on_hand_made_states(door_env, door_ro
 def test_native_episodes_run_the_tasks_rules(tmp_path):
     from jaxloco.evaluation.native_episodes import evaluate_native_episodes
 
+    from jaxloco.evaluation.native_episodes import (_Indexing, _object_rows, _task_model_rows,
+                                                    _write_rows, native_task_model)
+
     task = get_task("g1_open_door")
     env = task.make(dataclasses.replace(task.config(), episode_length_s=0.3))
+    # the native scene: the free door opens fully under a hinge torque (its leaf clears the
+    # walls), and the task model's latch, written into it, pins the hinge
+    model = native_task_model(env)
+    rows = _object_rows(env, _Indexing(env, model))
+    info = env.reset_at_stage(jax.random.PRNGKey(0), 4).info["task"]
+    values = _task_model_rows(env, rows)
+    for latched, lo, hi in ((False, 1.2, 2.0), (True, -0.01, 0.02)):
+        _write_rows(model, rows, values(info.replace(latched=jnp.bool_(latched))))
+        d = mujoco.MjData(model)
+        d.qpos[2] = 5.0
+        leaf = model.joint("door_leaf")
+        for _ in range(500):
+            d.qfrc_applied[leaf.dofadr[0]] = 15.0
+            mujoco.mj_step(model, d)
+        assert lo < d.qpos[leaf.qposadr[0]] < hi, (latched, d.qpos[leaf.qposadr[0]])
     policy = near_zero_policy(env, tmp_path / "p.npz", "g1_open_door")
     report, scene = evaluate_native_episodes(policy, env, 2, seed=1, record=1)
     overall = report["overall"]

@@ -128,8 +128,15 @@ def test_exported_file_embeds_the_walker_and_composes_in_numpy(tmp_path, hier_en
                                atol=1e-5)
     # eval rebuilds the env in the file's mode, reading the walker from the file itself
     config = with_hierarchy_of(get_task("g1_carry_box").config(), policy, path)
-    walker = Walker.load(config.hierarchy.walker, hier_env.robot, config.hierarchy)
+    walker = Walker.load(config.hierarchy.walker, hier_env.robot, config.hierarchy, 0.02, 0.005)
     assert walker.action_size == 17 and config.hierarchy.command_scale == (1.0, 0.5, 1.0)
+    # native MuJoCo runs the file's composition (NumpyPolicy.compose at every step)
+    from jaxloco.evaluation.native_episodes import evaluate_native_episodes
+
+    short = get_task("g1_carry_box").make(dataclasses.replace(config, episode_length_s=0.2))
+    report, _ = evaluate_native_episodes(policy, short, 2, seed=0, record=1)
+    assert report["overall"]["episodes"] == 2
+    assert report["qpos"][0].shape[0] >= 1 and np.all(np.isfinite(report["qpos"][0]))
 
 
 def test_bad_walkers_are_refused(tmp_path, hier_env, walker_file):
@@ -138,14 +145,14 @@ def test_bad_walkers_are_refused(tmp_path, hier_env, walker_file):
     bare = get_task("g1_carry_box").make()
     carry_file = _export(tmp_path / "carry.npz", bare, "g1_carry_box", J)
     with pytest.raises(PolicyFileError, match="must be a velocity task's policy"):
-        Walker.load(carry_file, robot, cfg)
+        Walker.load(carry_file, robot, cfg, 0.02, 0.005)
     # an end-to-end file is evaluated end to end
     config = bare.config
     assert with_hierarchy_of(config, NumpyPolicy.load(carry_file), carry_file) == config
     # a walker of another robot
     h1 = get_task("h1_flat").make()
     with pytest.raises(PolicyFileError, match="trained on robot 'h1'"):
-        Walker.load(_export(tmp_path / "h1.npz", h1, "h1_flat", 19), robot, cfg)
+        Walker.load(_export(tmp_path / "h1.npz", h1, "h1_flat", 19), robot, cfg, 0.02, 0.005)
     # a walker exported before command ranges were recorded
     with np.load(walker_file) as f:
         arrays = {k: f[k] for k in f.files}
@@ -154,6 +161,8 @@ def test_bad_walkers_are_refused(tmp_path, hier_env, walker_file):
     arrays["meta"] = np.asarray(json.dumps(meta))
     np.savez(tmp_path / "old.npz", **arrays)
     with pytest.raises(PolicyFileError, match="has no command_ranges"):
-        Walker.load(tmp_path / "old.npz", robot, cfg)
+        Walker.load(tmp_path / "old.npz", robot, cfg, 0.02, 0.005)
+    with pytest.raises(PolicyFileError, match="control period of 0.02 s"):
+        Walker.load(walker_file, robot, cfg, 0.04, 0.005)
     with pytest.raises(PolicyFileError, match="no policy file"):
-        Walker.load(tmp_path / "missing.npz", robot, cfg)
+        Walker.load(tmp_path / "missing.npz", robot, cfg, 0.02, 0.005)

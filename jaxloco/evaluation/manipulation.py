@@ -21,6 +21,7 @@ import numpy as np
 from jaxloco.deployment.numpy_policy import NumpyPolicy
 from jaxloco.deployment.frozen import jax_policy
 
+
 def eval_config(config: Any, noise: bool = False) -> Any:
     """The task config with (by default) no observation noise."""
     return dataclasses.replace(config, noise=dataclasses.replace(config.noise, enabled=noise))
@@ -119,9 +120,9 @@ def summarize(out: dict[str, np.ndarray], dt: float, phase_names: tuple[str, ...
 
 def format_table(report: dict[str, Any]) -> str:
     failures = report["failures"]
-    names = [f[:8] for f in failures]
+    names = [f[:10] for f in failures]
     head = (f"{report['bin']:>11} | {'episodes':>8} {'success':>8} {'t succ s':>8} "
-            + " ".join(f"{n:>8}" for n in names) + f" {'t-outs':>8}")
+            + " ".join(f"{n:>10}" for n in names) + f" {'t-outs':>8}")
     lines = [head, "-" * len(head)]
     rows = [(f"{r['range'][0]:.2f}-{r['range'][1]:.2f}", r) for r in report["per_bin"]]
     for label, r in rows + [("all", report["overall"])]:
@@ -131,7 +132,7 @@ def format_table(report: dict[str, Any]) -> str:
         t = r["time_to_success_s"]
         lines.append(f"{label:>11} | {r['episodes']:8d} {r['success_rate']:8.1%} "
                      f"{(f'{t:.1f}' if t is not None else '-'):>8} "
-                     + " ".join(f"{r[f + '_rate']:8.1%}" for f in failures)
+                     + " ".join(f"{r[f + '_rate']:10.1%}" for f in failures)
                      + f" {r['timeout_rate']:8.1%}")
     reached = report["overall"].get("reached", {})
     if reached:

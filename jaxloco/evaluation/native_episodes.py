@@ -1,13 +1,13 @@
 """A loco-manipulation task's episodes in native MuJoCo (``eval.py --backend mujoco`` on
-g1_carry_box, g1_push_cart).
+g1_carry_box, g1_push_cart, g1_open_door).
 
 The scene is the robot's stock Menagerie model (every collision shape) with the task's
 objects added (``native_task_model``): there, tables and the cart's body block the robot too
 (in the MJX training model they touch only objects, and the task ends an episode that walks
 into one). Each episode's layout is drawn by the MJX env's own reset at the last curriculum
-stage and copied over by name: the objects' joints, the fixtures' and markers' poses, and
-the per-episode object properties (mass, inertia, friction, wheel damping) that the task
-writes into its model. The numpy policy and its PD law run at every physics step (a
+stage and copied over: the objects' joints, the fixtures' and markers' poses, and the
+object properties (mass, inertia, friction, joint damping, springs and ranges) that the task
+writes into its model, after every step too (the door's latch is its hinge's range). The numpy policy and its PD law run at every physics step (a
 hierarchical file composes the joint action with its walker, ``NumpyPolicy.compose``).
 
 The task's own functions judge the native state: its quantities (``_quantities``, run on the
@@ -115,31 +115,35 @@ def _as_data(arrays: dict):
     return types.SimpleNamespace(**fields, _impl=types.SimpleNamespace(contact=contact))
 
 
-def _copy_layout(env, model: mujoco.MjModel, d: mujoco.MjData, state, defaults: dict) -> None:
-    """An MJX reset's layout into the native scene: qpos (bodies and joints line up), the
-    mocap poses, and the task's per-episode object properties."""
-    data, info = state.pipeline_state, state.info["task"]
-    d.qpos[:] = np.asarray(data.qpos)
-    d.mocap_pos[:] = np.asarray(data.mocap_pos)
-    d.mocap_quat[:] = np.asarray(data.mocap_quat)
-    task_model = env._task_model(env.mjx_model, info)
-    for field, rows in defaults.items():
-        train = np.asarray(getattr(task_model, field))
-        getattr(model, field)[rows["native"]] = train[rows["train"]]
-
-
-def _object_rows(env, model: mujoco.MjModel, index: _Indexing) -> dict:
-    """The rows of the fields a task may write per episode (``_task_model``) that belong to
-    its objects (bodies outside the robot's tree), in both models."""
+def _object_rows(env, index: _Indexing) -> dict:
+    """The rows of the fields a task may write into its model (``_task_model``: per episode,
+    or per step as the door's latch) that belong to its objects (bodies outside the robot's
+    tree), in both models."""
     train = env.mj_model
     robot_root = train.body_rootid[env.ids.base_body]
     bodies = np.flatnonzero((train.body_rootid != robot_root) & (np.arange(train.nbody) > 0))
     geoms = np.flatnonzero(np.isin(train.geom_bodyid, bodies) & (index.geom >= 0))
     dofs = np.flatnonzero(np.isin(train.dof_bodyid, bodies))
-    return {"body_mass": {"train": bodies, "native": bodies},
-            "body_inertia": {"train": bodies, "native": bodies},
+    joints = np.flatnonzero(np.isin(train.jnt_bodyid, bodies))
+    same = lambda rows: {"train": rows, "native": rows}  # noqa: E731
+    return {"body_mass": same(bodies), "body_inertia": same(bodies),
             "geom_friction": {"train": geoms, "native": index.geom[geoms]},
-            "dof_damping": {"train": dofs, "native": dofs}}
+            "dof_damping": same(dofs), "jnt_stiffness": same(joints), "jnt_range": same(joints)}
+
+
+def _task_model_rows(env, rows: dict):
+    """A jitted function: task info -> the object rows of the env's task model."""
+    @jax.jit
+    def values(info):
+        task_model = env._task_model(env.mjx_model, info)
+        return {field: getattr(task_model, field)[r["train"]] for field, r in rows.items()}
+
+    return values
+
+
+def _write_rows(model: mujoco.MjModel, rows: dict, values: dict) -> None:
+    for field, r in rows.items():
+        getattr(model, field)[r["native"]] = np.asarray(values[field])
 
 
 def evaluate_native_episodes(policy: NumpyPolicy, env, episodes: int, seed: int = 0,
@@ -153,7 +157,8 @@ def evaluate_native_episodes(policy: NumpyPolicy, env, episodes: int, seed: int 
     sim = NativeRobot(policy, model)
     d = sim.data
     index = _Indexing(env, model)
-    rows = _object_rows(env, model, index)
+    rows = _object_rows(env, index)
+    task_rows = _task_model_rows(env, rows)
     stage = env.config.stages.num_stages - 1
     no_offset = types.SimpleNamespace(rand=types.SimpleNamespace(joint_offset=0.0))
     torso = (policy.meta.get("termination") or {}).get("torso_contact", False)
@@ -182,7 +187,12 @@ def evaluate_native_episodes(policy: NumpyPolicy, env, episodes: int, seed: int 
         s = draw(key)
         info = s.info["task"]
         mujoco.mj_resetData(model, d)
-        _copy_layout(env, model, d, s, rows)
+        # the MJX reset's layout: qpos (bodies and joints line up), mocap poses, the task's
+        # per-episode object properties (written again after every step, as MJX does)
+        d.qpos[:] = np.asarray(s.pipeline_state.qpos)
+        d.mocap_pos[:] = np.asarray(s.pipeline_state.mocap_pos)
+        d.mocap_quat[:] = np.asarray(s.pipeline_state.mocap_quat)
+        _write_rows(model, rows, task_rows(info))
         mujoco.mj_forward(model, d)
         sim.last_action[:] = 0.0
         arrays = index.arrays(model, d, sim.act)
@@ -211,6 +221,7 @@ def evaluate_native_episodes(policy: NumpyPolicy, env, episodes: int, seed: int 
                                                   jnp.float32((t + 1) * env.dt),
                                                   jnp.asarray(action), torso_down)
             obs = np.asarray(obs)
+            _write_rows(model, rows, task_rows(info))   # e.g. the door's latch
             failed = {k: bool(v) for k, v in failed.items()}
             if bool(success) or any(failed.values()):
                 out["terminated"][e] = 1

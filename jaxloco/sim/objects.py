@@ -210,6 +210,10 @@ def add_door(spec: mujoco.MjSpec, name: str, geom: DoorGeometry) -> None:
                     range=[0, geom.handle_max * angle], limited=mujoco.mjtLimited.mjLIMITED_TRUE,
                     stiffness=geom.handle_stiffness, springref=-geom.handle_preload * angle,
                     damping=0.02)
+    # The frame is static (welded to the world), so MuJoCo's parent-child filter does not keep
+    # the leaf and lever off the walls: a leaf's back corner would strike the wall at 0.3 rad.
+    spec.add_exclude(bodyname1=name, bodyname2=f"{name}_leaf")
+    spec.add_exclude(bodyname1=name, bodyname2=f"{name}_handle")
     lever.add_geom(name=f"{name}_handle", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
                    fromto=[0, 0, 0, 0, geom.handle_length, 0], size=[0.015, 0, 0], mass=0.1,
                    contype=touch[0], conaffinity=touch[1], condim=3, priority=2,

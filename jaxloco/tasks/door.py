@@ -53,10 +53,10 @@ class DoorLayoutConfig:
 
     door: obj.DoorGeometry = obj.DoorGeometry()
     distance: Span = Span((0.9, 0.9), (1.0, 2.5))
-    """Robot base to the door's plane, along the robot's heading, m."""
-    lateral: Span = Span((-0.2, -0.2), (-0.5, 0.1))
-    """The doorway's centre sideways of the robot's heading (negative: to its right, where the
-    lever is), m."""
+    """Robot base to the doorway's centre, along the robot's heading, m."""
+    lateral: Span = Span((0.2, 0.2), (-0.1, 0.5))
+    """The doorway's centre sideways of the robot's heading (positive: to its left, which puts
+    the robot before the lever, on the latch side), m."""
     yaw: Span = Span((0.0, 0.0), (-0.4, 0.4))
     """The door's yaw relative to the robot's, rad."""
     damping: Span = Span((0.5, 1.0), (0.5, 5.0))
@@ -80,7 +80,8 @@ class DoorPhaseConfig:
     through_distance: float = 0.5
     """Success: the base this far beyond the door's plane, m."""
     wall_margin: float = 0.2
-    """The base may not come closer than this to a wall's face, m (outside the doorway)."""
+    """The base may not come closer than this to a wall's mid-plane, m (outside the
+    doorway)."""
     doorway_margin: float = 0.15
     """... the doorway counts as this much narrower on each side, m."""
     leaf_margin: float = 0.12

@@ -17,7 +17,7 @@ so the legs (and every joint outside the task group) follow the walker exactly a
 alone: its observation is the velocity task's, built by the same functions from the same
 state (``proprioception``, the height scan; no observation noise), and its network is the
 numpy runner's, in JAX (``jaxloco.deployment.frozen``). The walker's ``last_action`` is the
-joint action last applied (its own for the legs, the task's for the arms), which is what
+joint action last commanded (its own for the legs, the task's for the arms), which is what
 its ``joint_pos`` follows. Everything after the composition (action delay, PD, the task's
 rewards and observations) sees the full joint action, as in end-to-end mode.
 """
@@ -59,7 +59,7 @@ class Walker:
     """A frozen walking policy inside the env graph, and the action composition."""
 
     def __init__(self, policy: NumpyPolicy, robot, config: HierarchyConfig,
-                 name: str = "walker"):
+                 ctrl_dt: float, physics_dt: float, name: str = "walker"):
         meta = policy.meta
         if meta.get("task") != "velocity":
             raise PolicyFileError(f"{name}: a walker must be a velocity task's policy; this "
@@ -68,9 +68,15 @@ class Walker:
             raise PolicyFileError(f"{name}: trained on robot {meta.get('robot')!r}, not on "
                                   f"{robot.name!r} with its joint order")
         if (not np.allclose(meta["default_pose"], robot.default_pose)
-                or meta["action_scale"] != robot.action_scale):
-            raise PolicyFileError(f"{name}: its default pose or action scale differs from "
-                                  f"robot {robot.name}'s")
+                or meta["action_scale"] != robot.action_scale
+                or not all(np.allclose(meta[k], getattr(robot, k))
+                           for k in ("kp", "kd", "effort_limit"))):
+            raise PolicyFileError(f"{name}: its default pose, action scale, PD gains or effort "
+                                  f"limits differ from robot {robot.name}'s")
+        if (ctrl_dt, physics_dt) != (meta["ctrl_dt"], meta["physics_dt"]):
+            raise PolicyFileError(f"{name}: trained at a control period of {meta['ctrl_dt']} s "
+                                  f"and a physics step of {meta['physics_dt']} s, this task runs "
+                                  f"{ctrl_dt} s and {physics_dt} s")
         unknown = sorted({n for n, _ in policy.obs_layout} - set(WALKER_PARTS))
         if unknown:
             raise PolicyFileError(f"{name}: observes {unknown}, which a walker cannot be given")
@@ -91,11 +97,12 @@ class Walker:
         self._act = jax_policy(policy)
 
     @classmethod
-    def load(cls, path: str | Path, robot, config: HierarchyConfig) -> "Walker":
+    def load(cls, path: str | Path, robot, config: HierarchyConfig, ctrl_dt: float,
+             physics_dt: float) -> "Walker":
         """A walker from its policy file, or from a hierarchical task policy file (the
-        walker embedded in it)."""
+        walker embedded in it), for a task running at ``ctrl_dt`` / ``physics_dt``."""
         policy = NumpyPolicy.load(path)
-        return cls(policy.walker or policy, robot, config, name=str(path))
+        return cls(policy.walker or policy, robot, config, ctrl_dt, physics_dt, name=str(path))
 
     @property
     def action_size(self) -> int:

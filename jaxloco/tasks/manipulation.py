@@ -1,4 +1,4 @@
-"""What every loco-manipulation task shares (``carry``, ``push``): the hands that touch
+"""What every loco-manipulation task shares (``carry``, ``push``, ``door``): the hands that touch
 objects, a per-env stage curriculum, the phase and episode-outcome metrics, the
 locomotion-quality rows of a velocity reward table, and the choice between end-to-end and
 hierarchical training (``jaxloco.tasks.hierarchy``).
@@ -121,7 +121,8 @@ class ManipulationTask(RobotEnv):
         self._hand_sign = np.array([1.0 if "left" in g else -1.0
                                     for g in self.robot.colliders["hands"]], np.float32)
         h = config.hierarchy
-        self.walker = Walker.load(h.walker, self.robot, h) if h.walker else None
+        self.walker = (Walker.load(h.walker, self.robot, h, config.ctrl_dt,
+                                   config.physics.timestep) if h.walker else None)
         n = self.robot.num_joints
         self.policy_layout = (
             ("base_lin_vel", 3), ("base_ang_vel", 3), ("projected_gravity", 3),

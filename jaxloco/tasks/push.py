@@ -279,7 +279,9 @@ class PushTask(ManipulationTask):
         return info, self._observe(q, info, sim, sim.last_action, noise_key=None)
 
     def _done(self, q: dict[str, jax.Array], info: PushInfo) -> jax.Array:
-        return (info.phase == PARK) & self._parked(q, info)
+        """Parked in the park phase, the grip share counted with this step (as
+        ``update_info`` does), so that the episode ends exactly on its success."""
+        return (info.phase == PARK) & self._parked(q, self._count_grip(q, info))
 
     def next_phase(self, q: dict[str, jax.Array], info: PushInfo
                    ) -> tuple[jax.Array, jax.Array]:
@@ -298,7 +300,8 @@ class PushTask(ManipulationTask):
         return self._advance(info, reached, jnp.where(lost, GRASP, -1))
 
     def _count_grip(self, q: dict[str, jax.Array], info: PushInfo) -> PushInfo:
-        """The grip bookkeeping of a step: counted from the step the grasp is reached."""
+        """The grip bookkeeping of a step: counted from the step after the one that reached
+        the push phase (``max_phase`` of the step before)."""
         pushing = (info.max_phase >= PUSH).astype(jnp.float32)
         both = jnp.all(q["hands_contact"]).astype(jnp.float32)
         return info.replace(push_steps=info.push_steps + pushing,
