@@ -277,6 +277,20 @@ def test_bad_value_is_one_error_line_and_writes_nothing(bad, expected, tmp_path,
     assert not run_dir.exists()
 
 
+@pytest.mark.parametrize("env, bad, expected", [
+    ("g1_push_cart", "env.hierarchy.walker=/nowhere/walker.npz",
+     "env g1_push_cart: no policy file at /nowhere/walker.npz"),
+    ("g1_carry_box", "env.hierarchy.walker=policies/h1_flat.npz",
+     "trained on robot 'h1', not on 'g1'"),
+    ("g1_open_door", "env.physics.colliders=", "needs env.physics.colliders to include hands"),
+])
+def test_an_env_that_cannot_be_built_is_one_error_line(env, bad, expected, tmp_path, capsys):
+    run_dir = tmp_path / "never"
+    _refused(["--env", env, "--preset", "cpu", "--run-dir", str(run_dir), *TINY, bad], capsys,
+             expected)
+    assert not run_dir.exists()
+
+
 @pytest.fixture
 def resumable(straight, tmp_path):
     run_dir = tmp_path / "resumable"

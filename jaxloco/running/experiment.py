@@ -93,8 +93,13 @@ def enable_compilation_cache(path: str | None = None) -> str | None:
 
 
 def build_env(config: ExperimentConfig):
-    """The env of a run's config (its task from the registry)."""
-    return get_task(config.env_name).make(config.env)
+    """The env of a run's config (its task from the registry). What a task refuses to be
+    built from (a ValueError: colliders it needs, a walker policy file that is missing or not
+    a walker) is a ConfigError."""
+    try:
+        return get_task(config.env_name).make(config.env)
+    except ValueError as err:
+        raise cfglib.ConfigError(f"env {config.env_name}: {err}") from None
 
 
 def default_config(env_name: str) -> ExperimentConfig:
