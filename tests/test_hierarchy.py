@@ -130,13 +130,24 @@ def test_exported_file_embeds_the_walker_and_composes_in_numpy(tmp_path, hier_en
     config = with_hierarchy_of(get_task("g1_carry_box").config(), policy, path)
     walker = Walker.load(config.hierarchy.walker, hier_env.robot, config.hierarchy, 0.02, 0.005)
     assert walker.action_size == 17 and config.hierarchy.command_scale == (1.0, 0.5, 1.0)
-    # native MuJoCo runs the file's composition (NumpyPolicy.compose at every step)
-    from jaxloco.evaluation.native_episodes import evaluate_native_episodes
+    # the native evaluator's walker observation (native_episodes._walker_parts) of the same
+    # state, composed by the numpy runner, is the env's joint action (no encoder offsets
+    # natively: compared against the parts without them)
+    import mujoco
 
-    short = get_task("g1_carry_box").make(dataclasses.replace(config, episode_length_s=0.2))
-    report, _ = evaluate_native_episodes(policy, short, 2, seed=0, record=1)
-    assert report["overall"]["episodes"] == 2
-    assert report["qpos"][0].shape[0] >= 1 and np.all(np.isfinite(report["qpos"][0]))
+    from jaxloco.evaluation.native_episodes import _walker_parts
+    from jaxloco.evaluation.sim2sim import NativeRobot
+
+    native = NativeRobot(policy, model=hier_env.mj_model)
+    native.data.qpos[:] = np.asarray(data.qpos)
+    native.data.qvel[:] = np.asarray(data.qvel)
+    native.last_action[:] = np.asarray(sim.last_action)
+    mujoco.mj_forward(native.model, native.data)
+    got = _walker_parts(policy, native.data, native)
+    for k in ("base_lin_vel", "base_ang_vel", "projected_gravity", "joint_vel", "last_action"):
+        np.testing.assert_allclose(got[k], np.asarray(parts[k]), atol=1e-5)
+    np.testing.assert_allclose(got["joint_pos"], np.asarray(q["joint_pos"] - hier_env.default_pose),
+                               atol=1e-5)
 
 
 def test_bad_walkers_are_refused(tmp_path, hier_env, walker_file):
