@@ -8,8 +8,7 @@ PY := $(VENV)/bin/python
 ENV ?= h1_flat
 ARGS ?=
 # Test files run in this many processes (each file in one, so that its module-scoped
-# compiled functions are shared): MJX compiles single-threaded, CI has 2 cores. Files are
-# handed out in tests/conftest.py's order (heaviest first), not xdist's (most tests first).
+# compiled functions are shared): MJX compiles single-threaded, CI has 2 cores.
 TEST_WORKERS ?= 2
 
 .PHONY: train test eval bench clean
@@ -25,7 +24,7 @@ train: $(VENV)/.installed
 	$(PY) train.py $(if $(filter command line,$(origin ENV)),--env $(ENV)) $(ARGS)
 
 test: $(VENV)/.installed
-	$(PY) -m pytest -q -p no:warnings -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder tests
+	$(PY) -m pytest -q -p no:warnings -n $(TEST_WORKERS) --dist loadfile tests
 
 # make eval POLICY=runs/h1_flat-.../policy.npz (or the run directory): the task is the one
 # the policy names, so a run of any task evaluates without ENV.

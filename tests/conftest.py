@@ -39,15 +39,3 @@ def compilation_cache(tmp_path_factory):
     experiment.enable_compilation_cache()
     return path
 
-
-# The files that take longest on a 2-core CPU run first, so that the two test processes
-# (make test: pytest-xdist, one file per process at a time) finish together.
-HEAVY_FIRST = ("test_parallel", "test_faults", "test_train", "test_rough", "test_carry",
-               "test_door", "test_push", "test_g1", "test_sim2sim", "test_randomization",
-               "test_hierarchy", "test_env", "test_autoreset", "test_golden",
-               "test_ppo_direction", "test_eval_metrics")
-
-
-def pytest_collection_modifyitems(config, items):
-    rank = {name: i for i, name in enumerate(HEAVY_FIRST)}
-    items.sort(key=lambda item: rank.get(item.path.stem, len(rank)))
