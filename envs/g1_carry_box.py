@@ -18,18 +18,24 @@ from jaxloco.tasks import TaskSpec, register
 from jaxloco.tasks.carry import CarryConfig, CarryTask, carry_rewards
 
 
-def default_config() -> CarryConfig:
-    return CarryConfig(
+def g1_manipulation(config_class, rewards, episode_length_s: float):
+    """A G1 manipulation task's config: hand capsules colliding, the G1 terminations, the
+    locomotion-quality rows of the G1 velocity table in ``rewards(table)`` (torques on the
+    legs, hip/knee accelerations, feet_slide and hip deviation -0.1), per-episode
+    randomisation as on g1_rough with gentler pushes (a robot holding an object)."""
+    return config_class(
         robot="g1",
         physics=PhysicsConfig(colliders=("hands",), joint_frictionloss=0.1),
         termination=G1_TERMINATION,
-        # the locomotion-quality rows of the G1 velocity table (torques on the legs,
-        # hip/knee accelerations, feet_slide and hip deviation -0.1)
-        rewards=carry_rewards(isaac_g1_rewards()),
-        episode_length_s=30.0,
+        rewards=rewards(isaac_g1_rewards()),
+        episode_length_s=episode_length_s,
         randomization_enabled=True,
         randomization=RandomizationConfig(added_base_mass=(-3.0, 3.0),
                                           push_velocity=(0.2, 0.5)))
+
+
+def default_config() -> CarryConfig:
+    return g1_manipulation(CarryConfig, carry_rewards, 30.0)
 
 
 TASK = register(TaskSpec(

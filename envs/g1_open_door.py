@@ -11,24 +11,13 @@ velocity command.
 
 from __future__ import annotations
 
-from envs.g1_rough import G1_TERMINATION, isaac_g1_rewards
-from jaxloco.sim.randomization import RandomizationConfig
-from jaxloco.sim.robot import PhysicsConfig
+from envs.g1_carry_box import g1_manipulation
 from jaxloco.tasks import TaskSpec, register
 from jaxloco.tasks.door import DoorConfig, DoorTask, door_rewards
 
 
 def default_config() -> DoorConfig:
-    return DoorConfig(
-        robot="g1",
-        physics=PhysicsConfig(colliders=("hands",), joint_frictionloss=0.1),
-        termination=G1_TERMINATION,
-        rewards=door_rewards(isaac_g1_rewards()),
-        episode_length_s=20.0,
-        randomization_enabled=True,
-        randomization=RandomizationConfig(added_base_mass=(-3.0, 3.0),
-                                          push_velocity=(0.2, 0.5)))
-
+    return g1_manipulation(DoorConfig, door_rewards, 20.0)
 
 TASK = register(TaskSpec(
     name="g1_open_door", env_class=DoorTask, config=default_config,

@@ -11,24 +11,13 @@ randomisation as on g1_carry_box. Whole-body policy by default; ``env.hierarchy.
 
 from __future__ import annotations
 
-from envs.g1_rough import G1_TERMINATION, isaac_g1_rewards
-from jaxloco.sim.randomization import RandomizationConfig
-from jaxloco.sim.robot import PhysicsConfig
+from envs.g1_carry_box import g1_manipulation
 from jaxloco.tasks import TaskSpec, register
 from jaxloco.tasks.push import PushConfig, PushTask, push_rewards
 
 
 def default_config() -> PushConfig:
-    return PushConfig(
-        robot="g1",
-        physics=PhysicsConfig(colliders=("hands",), joint_frictionloss=0.1),
-        termination=G1_TERMINATION,
-        rewards=push_rewards(isaac_g1_rewards()),
-        episode_length_s=30.0,
-        randomization_enabled=True,
-        randomization=RandomizationConfig(added_base_mass=(-3.0, 3.0),
-                                          push_velocity=(0.2, 0.5)))
-
+    return g1_manipulation(PushConfig, push_rewards, 30.0)
 
 TASK = register(TaskSpec(
     name="g1_push_cart", env_class=PushTask, config=default_config,

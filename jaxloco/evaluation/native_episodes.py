@@ -245,12 +245,7 @@ def evaluate_native_episodes(policy: NumpyPolicy, env, episodes: int, seed: int 
 def _walker_parts(policy: NumpyPolicy, d: mujoco.MjData, sim: NativeRobot) -> dict:
     """A hierarchical policy's walker observation from the native state (the velocity task's
     parts; a height scan on this flat floor is the base height less its offset)."""
-    rot = np.zeros(9)
-    mujoco.mju_quat2Mat(rot, d.qpos[3:7])
-    rot = rot.reshape(3, 3)
-    parts = {"base_lin_vel": rot.T @ d.qvel[0:3], "base_ang_vel": d.qvel[3:6].copy(),
-             "projected_gravity": -rot[2, :], "joint_pos": d.qpos[sim.qadr] - sim.default,
-             "joint_vel": d.qvel[sim.vadr].copy(), "last_action": sim.last_action}
+    parts = sim.proprioception()
     scan = policy.walker.meta.get("height_scan")
     if scan is not None:
         from jaxloco.sim.terrain import scan_offsets

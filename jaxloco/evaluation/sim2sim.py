@@ -138,19 +138,26 @@ class NativeRobot:
         mujoco.mj_forward(self.model, self.data)
         self.last_action[:] = 0.0
 
-    def observation(self, command: np.ndarray) -> np.ndarray:
-        """The policy observation, in ``policy.obs_layout`` order, from the native state."""
+    def proprioception(self) -> dict[str, np.ndarray]:
+        """The velocity task's proprioceptive parts of the native state: base velocities and
+        gravity in the base frame, joint positions relative to the default pose, joint
+        velocities, the last action."""
         d = self.data
         rot = _quat_to_mat(d.qpos[3:7])
-        parts = {
+        return {
             "base_lin_vel": rot.T @ d.qvel[0:3],
             "base_ang_vel": d.qvel[3:6].copy(),
             "projected_gravity": -rot[2, :],
-            "command": np.asarray(command, float),
             "joint_pos": d.qpos[self.qadr] - self.default,
             "joint_vel": d.qvel[self.vadr].copy(),
             "last_action": self.last_action.copy(),
         }
+
+    def observation(self, command: np.ndarray) -> np.ndarray:
+        """The policy observation, in ``policy.obs_layout`` order, from the native state."""
+        d = self.data
+        rot = _quat_to_mat(d.qpos[3:7])
+        parts = {**self.proprioception(), "command": np.asarray(command, float)}
         scan = self.policy.meta.get("height_scan")
         if scan is not None:  # yaw-aligned grid around the base, read off the native scene
             yaw = np.arctan2(rot[1, 0], rot[0, 0])
