@@ -193,7 +193,11 @@ def test_native_episodes_run_the_tasks_rules(tmp_path):
     # walls), and the task model's latch, written into it, pins the hinge
     model = native_task_model(env)
     rows = _object_rows(env, _Indexing(env, model))
-    info = env.reset_at_stage(jax.random.PRNGKey(0), 4).info["task"]
+    # jitted as evaluate_native_episodes draws its episodes (the compile cache then serves
+    # its copy; run op by op, this reset alone took 90 s on the 2-core CPU)
+    stage = env.config.stages.num_stages - 1
+    info = jax.jit(lambda key: env.reset_at_stage(key, stage))(jax.random.PRNGKey(0))
+    info = info.info["task"]
     values = _task_model_rows(env, rows)
     for latched, lo, hi in ((False, 1.2, 2.0), (True, -0.01, 0.02)):
         _write_rows(model, rows, values(info.replace(latched=jnp.bool_(latched))))
