@@ -7,7 +7,7 @@
 #   source bench/fetch_playground.sh --install && python3 bench/playground.py --out $OUT/pg.json
 set -euo pipefail
 dest=.carry/playground
-if [ "${1:-}" = "--install" ]; then  # on the GPU machine: sourced, sets PYTHONPATH
+if [ "${1:-}" = "--install" ]; then  # on the GPU machine (Python 3.12, as the lxml wheel): sourced
   site=$(mktemp -d)
   python3 -m pip install -q --no-index --no-deps --target "$site" $dest/*.whl
   mkdir -p "$site/mujoco_playground/external_deps/mujoco_menagerie"

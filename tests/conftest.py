@@ -9,7 +9,8 @@ import pytest
 # Before JAX starts (here and in the subprocess tests, which inherit it): the tests step tiny
 # batches, so compiling dominates, and XLA's CPU backend compiles the MJX step about a third
 # faster without LLVM's expensive passes (g1_push_cart's step: 38 s -> 25 s on the 2-core CPU).
-# Programs and results are the same up to float rounding; train.py and eval.py keep the defaults.
+# Results agree up to float rounding (every test and golden value passes with and without);
+# train.py and eval.py keep XLA's defaults.
 os.environ["XLA_FLAGS"] = " ".join(filter(None, [
     os.environ.get("XLA_FLAGS", ""), "--xla_backend_optimization_level=0",
     "--xla_llvm_disable_expensive_passes=true"]))
