@@ -185,7 +185,8 @@ def test_native_episodes_run_the_tasks_rules(tmp_path):
     from jaxloco.evaluation.native_episodes import evaluate_native_episodes
 
     from jaxloco.evaluation.native_episodes import (_Indexing, _object_rows, _task_model_rows,
-                                                    _write_rows, native_task_model)
+                                                    _write_rows, last_stage_draw,
+                                                    native_task_model)
 
     task = get_task("g1_open_door")
     env = task.make(dataclasses.replace(task.config(), episode_length_s=0.3))
@@ -193,11 +194,8 @@ def test_native_episodes_run_the_tasks_rules(tmp_path):
     # walls), and the task model's latch, written into it, pins the hinge
     model = native_task_model(env)
     rows = _object_rows(env, _Indexing(env, model))
-    # jitted as evaluate_native_episodes draws its episodes (the compile cache then serves
-    # its copy; run op by op, this reset alone took 90 s on the 2-core CPU)
-    stage = env.config.stages.num_stages - 1
-    info = jax.jit(lambda key: env.reset_at_stage(key, stage))(jax.random.PRNGKey(0))
-    info = info.info["task"]
+    # the evaluator's own jitted draw (run op by op, this reset took 90 s on the 2-core CPU)
+    info = last_stage_draw(env)[1](jax.random.PRNGKey(0)).info["task"]
     values = _task_model_rows(env, rows)
     for latched, lo, hi in ((False, 1.2, 2.0), (True, -0.01, 0.02)):
         _write_rows(model, rows, values(info.replace(latched=jnp.bool_(latched))))

@@ -146,6 +146,13 @@ def _write_rows(model: mujoco.MjModel, rows: dict, values: dict) -> None:
         getattr(model, field)[r["native"]] = np.asarray(values[field])
 
 
+def last_stage_draw(env):
+    """(the last curriculum stage, a jitted draw of a fresh episode at it from a key): the
+    layouts the native episodes start from."""
+    stage = env.config.stages.num_stages - 1
+    return stage, jax.jit(lambda key: env.reset_at_stage(key, stage))
+
+
 def evaluate_native_episodes(policy: NumpyPolicy, env, episodes: int, seed: int = 0,
                              record: int = 0) -> tuple[dict, object]:
     """Run ``episodes`` episodes of ``env``'s task in native MuJoCo at the last curriculum
@@ -159,11 +166,9 @@ def evaluate_native_episodes(policy: NumpyPolicy, env, episodes: int, seed: int 
     index = _Indexing(env, model)
     rows = _object_rows(env, index)
     task_rows = _task_model_rows(env, rows)
-    stage = env.config.stages.num_stages - 1
+    stage, draw = last_stage_draw(env)
     no_offset = types.SimpleNamespace(rand=types.SimpleNamespace(joint_offset=0.0))
     torso = (policy.meta.get("termination") or {}).get("torso_contact", False)
-
-    draw = jax.jit(lambda key: env.reset_at_stage(key, stage))
 
     def judge(arrays, info, t, last_action, torso_down):
         q = env._quantities(_as_data(arrays))
