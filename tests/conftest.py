@@ -7,13 +7,16 @@ from pathlib import Path
 import pytest
 
 # Before JAX starts (here and in the subprocess tests, which inherit it): the tests step tiny
-# batches, so compiling dominates, and XLA's CPU backend compiles the MJX step about a third
-# faster without LLVM's expensive passes (g1_push_cart's step: 38 s -> 25 s on the 2-core CPU).
+# batches, so compiling dominates. XLA's CPU backend compiles the MJX programs faster without
+# LLVM's expensive passes (g1_push_cart's step: 38 s -> 25 s on the 2-core CPU) and without
+# its new fusion emitters (g1_flat's reset 9.5 s -> 4.8 s, step 26 s -> 18 s; g1_open_door's
+# reset 15.7 s -> 7.7 s), at some cost in run time that tiny batches never pay back (g1_flat's
+# step at 2 envs: 6.3 ms -> 9.3 ms). The whole suite: 22.5 -> 15.1 min in the working tree.
 # Results agree up to float rounding (every test and golden value passes with and without);
 # train.py and eval.py keep XLA's defaults.
 os.environ["XLA_FLAGS"] = " ".join(filter(None, [
     os.environ.get("XLA_FLAGS", ""), "--xla_backend_optimization_level=0",
-    "--xla_llvm_disable_expensive_passes=true"]))
+    "--xla_llvm_disable_expensive_passes=true", "--xla_cpu_use_fusion_emitters=false"]))
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
