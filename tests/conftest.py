@@ -2,6 +2,7 @@
 
 import os
 import sys
+from importlib import metadata
 from pathlib import Path
 
 import pytest
@@ -13,10 +14,12 @@ import pytest
 # reset 15.7 s -> 7.7 s), at some cost in run time that tiny batches never pay back (g1_flat's
 # step at 2 envs: 6.3 ms -> 9.3 ms). The whole suite: 22.5 -> 15.1 min in the working tree.
 # Results agree up to float rounding (every test and golden value passes with and without);
-# train.py and eval.py keep XLA's defaults.
-os.environ["XLA_FLAGS"] = " ".join(filter(None, [
-    os.environ.get("XLA_FLAGS", ""), "--xla_backend_optimization_level=0",
-    "--xla_llvm_disable_expensive_passes=true", "--xla_cpu_use_fusion_emitters=false"]))
+# train.py and eval.py keep XLA's defaults. jaxlib 0.11.2 no longer knows the fusion-emitter
+# flag (XLA stops at an unknown flag), so it is passed to older jaxlibs only.
+_FLAGS = ["--xla_backend_optimization_level=0", "--xla_llvm_disable_expensive_passes=true"]
+if tuple(int(p) for p in metadata.version("jaxlib").split(".")[:2]) < (0, 11):
+    _FLAGS.append("--xla_cpu_use_fusion_emitters=false")
+os.environ["XLA_FLAGS"] = " ".join(filter(None, [os.environ.get("XLA_FLAGS", ""), *_FLAGS]))
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
