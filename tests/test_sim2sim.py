@@ -174,3 +174,49 @@ def test_stairs_scene_is_real_boxes(policy_file):
                              episode_s=0.1, steps=3)
     row = report["per_command"][0]
     assert row["episodes"] == 1 and row["success_rate"] == 0.0 and row["climbed_m"] == 0.0
+
+
+def test_gap_bench_changes_one_setting_at_a_time():
+    """bench/sim2sim_gap.py's scenes: each variant sets only its own settings of the stock
+    scene to the training model's, and evaluate_native runs in the scene it is given."""
+    import mujoco
+
+    from bench.sim2sim_gap import scene
+    from jaxloco.deployment.numpy_policy import NumpyPolicy
+    from jaxloco.tasks import get_task
+
+    policy = NumpyPolicy.load("policies/g1_flat.npz")
+    train = get_task("g1_flat").make().mj_model
+    stock = scene(policy, "stock")
+
+    def pairs(m):
+        on = lambda a, b: bool((m.geom_contype[a] & m.geom_conaffinity[b])  # noqa: E731
+                               | (m.geom_contype[b] & m.geom_conaffinity[a]))
+        n = m.ngeom
+        return {(a, b) for a in range(n) for b in range(a + 1, n) if on(a, b)}
+
+    dofs = [stock.joint(n).dofadr[0] for n in policy.joint_names]
+    integ = scene(policy, "integrator")
+    assert integ.opt.timestep == train.opt.timestep != stock.opt.timestep
+    assert integ.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
+    assert integ.opt.iterations == stock.opt.iterations
+    fric = scene(policy, "joint_friction")
+    np.testing.assert_array_equal(fric.dof_frictionloss[dofs], train.dof_frictionloss[
+        [train.joint(n).dofadr[0] for n in policy.joint_names]])
+    assert np.any(stock.dof_frictionloss[dofs] != fric.dof_frictionloss[dofs])
+    assert fric.opt.timestep == stock.opt.timestep
+    own = scene(policy, "self_collision")
+    robot = lambda m, g: m.geom_bodyid[g] != 0  # noqa: E731
+    before, after = pairs(stock), pairs(own)
+    assert any(robot(stock, a) and robot(stock, b) for a, b in before)
+    assert not any(robot(own, a) and robot(own, b) for a, b in after)
+    assert after == {p for p in before if not (robot(stock, p[0]) and robot(stock, p[1]))}
+    both = scene(policy, "integrator+self_collision")
+    assert both.opt.timestep == train.opt.timestep and pairs(both) == after
+    # the scene given is the one run: under 20 g the policy falls within 0.5 s, in the stock
+    # scene it walks on
+    heavy = scene(policy, "stock")
+    heavy.opt.gravity[2] = -200.0
+    run = lambda m: evaluate_native(policy, np.array([[0.5, 0.0, 0.0]]), 1,  # noqa: E731
+                                    episode_s=0.5, model=m)["overall"]["fall_rate"]
+    assert run(heavy) == 1.0 and run(stock) == 0.0

@@ -191,7 +191,7 @@ class NativeRobot:
 def evaluate_native(policy: NumpyPolicy, commands: np.ndarray, episodes_per_command: int = 1,
                     episode_s: float = 20.0, seed: int = 0, record: int = 0,
                     terrain: Terrain | None = None, levels=None, terrain_types=None,
-                    pos_xy: float = 0.5) -> dict:
+                    pos_xy: float = 0.5, model: mujoco.MjModel | None = None) -> dict:
     """Episodes of the command grid in native MuJoCo; same report layout as
     ``jaxloco.evaluation.evaluate`` (record: keep the qpos of the first episode of the first
     ``record`` commands). Spawn height and terminations are the policy file's.
@@ -199,11 +199,16 @@ def evaluate_native(policy: NumpyPolicy, commands: np.ndarray, episodes_per_comm
     terrain: run on its height field (``native_model``), episode i on tile i mod (levels x
     columns) of the chosen ``levels`` and ``terrain_types`` as the MJX evaluation places
     them, starting within ``pos_xy`` of the tile's centre; the report adds success and
-    distance per terrain type and level."""
+    distance per terrain type and level. model: run in this scene instead of the stock one
+    (``bench/sim2sim_gap.py`` changes one physics setting of it at a time; not with terrain).
+    """
     if terrain is None and (levels is not None or terrain_types is not None):
         raise TileSelectionError("terrain levels and types need a task with terrain; this one "
                                  "is flat")
-    sim = NativeRobot(policy, native_model(policy.meta["robot"], terrain))
+    if model is not None and terrain is not None:
+        raise ValueError("evaluate_native: pass a model or a terrain, not both")
+    sim = NativeRobot(policy, model if model is not None
+                      else native_model(policy.meta["robot"], terrain))
     min_base_height = policy.meta["termination"]["min_base_height"]
     max_tilt = policy.meta["termination"]["max_tilt"]
     rng = np.random.default_rng(seed)
