@@ -58,6 +58,17 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--scene stairs needs --backend mujoco")
     if not 0.0 < args.step_height <= 0.5:
         parser.error(f"--step-height {args.step_height} is outside (0, 0.5] m")
+    if args.episodes is not None and args.episodes < 1:
+        parser.error(f"--episodes {args.episodes}: needs at least 1")
+    if args.seconds is not None and args.seconds <= 0:
+        parser.error(f"--seconds {args.seconds}: needs a positive episode length")
+    if args.video and args.video.suffix.lower() != ".gif":
+        # checked before the evaluation runs, not when its frames are written
+        import importlib.util
+
+        if importlib.util.find_spec("imageio") is None:
+            parser.error(f"--video {args.video}: only .gif works without imageio; use a .gif "
+                         "path, or pip install 'imageio[ffmpeg]'")
 
     import dataclasses
     import os
@@ -88,6 +99,12 @@ def main(argv: list[str] | None = None) -> int:
         return _episodes(args, task, policy, path, name)
     if args.backend == "mujoco":
         from jaxloco.evaluation.sim2sim import evaluate_native
+
+        robot = task.config().robot
+        if policy.meta["robot"] != robot:  # the native scene is the policy's robot's
+            print(f"error: {path} drives robot {policy.meta['robot']!r}, {name} simulates "
+                  f"{robot!r}", file=sys.stderr)
+            return 2
 
         from jaxloco.evaluation.sim2sim import native_model
         from jaxloco.sim import terrain as T

@@ -329,3 +329,43 @@ def test_print_config_is_json_alone():
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert json.loads(proc.stdout)["ppo"]["num_envs"] == 8
     assert "No GPU found" in proc.stderr  # the preset note goes to stderr
+
+
+def test_overwrite_replaces_only_a_run_and_a_file_is_no_run_dir(tmp_path):
+    """--overwrite empties a run directory, never a directory of other files (a typo such as
+    --run-dir . would empty the checkout); a file given as --run-dir is one error line."""
+    other = tmp_path / "notes"
+    other.mkdir()
+    (other / "keep.txt").write_text("mine")
+    with pytest.raises(RunDirError, match="holds files but no run"):
+        with rundir.claim(other, fresh=True, overwrite=True):
+            pass
+    assert sorted(p.name for p in other.iterdir()) == ["keep.txt"]
+    (other / "config.json").write_text("{}")     # a run's directory is emptied
+    with rundir.claim(other, fresh=True, overwrite=True):
+        assert [p.name for p in other.iterdir()] == ["lock"]
+    afile = tmp_path / "README.md"
+    afile.write_text("x")
+    with pytest.raises(RunDirError, match="cannot be a run directory"):
+        with rundir.claim(afile, fresh=True):
+            pass
+    assert afile.read_text() == "x"
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["--episodes", "0"], "--episodes 0: needs at least 1"),
+    (["--seconds", "-3"], "needs a positive episode length"),
+    (["--env", "g1_flat", "--backend", "mujoco"], "drives robot 'h1', g1_flat simulates 'g1'"),
+])
+def test_eval_refuses_bad_input_in_one_line(args, expected, capsys):
+    """eval.py: a bad episode count or length, and a native run of one robot's policy on
+    another robot's task (the native scene would be the policy's robot), are refused."""
+    import eval as eval_cli
+
+    try:
+        code = eval_cli.main(["--policy", str(REPO / "policies" / "h1_flat.npz"), *args])
+    except SystemExit as stop:   # argparse's refusals
+        code = stop.code
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert expected in err[-1] and "error: " in err[-1], err

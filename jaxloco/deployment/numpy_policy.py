@@ -47,7 +47,9 @@ class NumpyPolicy:
         except FileNotFoundError:
             raise PolicyFileError(f"no policy file at {path}") from None
         except Exception as err:  # zipfile / numpy errors on a corrupt file
-            raise PolicyFileError(f"{path} is not a readable .npz policy: {err}") from None
+            # numpy's message on a file that is no .npz suggests allow_pickle: not ours to offer
+            why = "not a zip archive" if "pickle" in str(err) else err
+            raise PolicyFileError(f"{path} is not a readable .npz policy: {why}") from None
         if "meta" not in data:
             raise PolicyFileError(f"{path} has no 'meta' entry: not a jaxloco policy")
         meta = json.loads(str(data["meta"]))

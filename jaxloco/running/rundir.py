@@ -120,14 +120,19 @@ class RunLock:
 def claim(run_dir: str | Path, fresh: bool, overwrite: bool = False,
           primary: bool = True) -> Iterator[RunLock | None]:
     """Hold ``run_dir`` for one process while the block runs. ``fresh``: the directory must
-    be empty (created if missing); ``overwrite`` empties it first. Raises RunDirError, one
+    be empty (created if missing); ``overwrite`` empties it first if it holds a run (its
+    config.json), and refuses any other directory with files. Raises RunDirError, one
     line naming the holder or the run already there. ``primary`` False (the other processes
     of a multi-host run, which share the directory of process 0): no lock, no checks."""
     run_dir = Path(run_dir)
     if not primary:
         yield None
         return
-    run_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as e:  # a file of that name, or no permission
+        raise RunDirError(f"--run-dir {run_dir} cannot be a run directory: {e.strerror}"
+                          ) from None
     lock = RunLock(run_dir)
     try:
         if lock.taken_over:
@@ -140,6 +145,11 @@ def claim(run_dir: str | Path, fresh: bool, overwrite: bool = False,
                     f"{run_dir} already holds a run ({', '.join(taken[:4])}"
                     f"{', ...' if len(taken) > 4 else ''}); pass --overwrite to replace it, "
                     f"or --resume {run_dir} to continue it")
+            if taken and "config.json" not in taken:
+                # --overwrite empties a run, not any directory (--run-dir . or runs)
+                raise RunDirError(
+                    f"{run_dir} holds files but no run (no config.json): --overwrite only "
+                    "replaces a jaxloco run directory; pick a new or empty --run-dir")
             for name in taken:
                 path = run_dir / name
                 if path.is_dir() and not path.is_symlink():
