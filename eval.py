@@ -75,8 +75,12 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.video:  # the GL backend is fixed when mujoco is first imported
         os.environ.setdefault("MUJOCO_GL", "egl")
+    import contextlib
+
     import jax
 
+    with contextlib.redirect_stdout(sys.stderr):  # mujoco.mjx prints "Failed to import
+        from mujoco import mjx  # noqa: F401     # warp" (its optional backend) to stdout
     import envs  # noqa: F401  (registers the task definitions)
     from jaxloco.deployment.numpy_policy import NumpyPolicy, PolicyFileError
     from jaxloco.evaluation import evaluate as ev
