@@ -140,16 +140,16 @@ def claim(run_dir: str | Path, fresh: bool, overwrite: bool = False,
                   "running", file=sys.stderr)
         if fresh:
             taken = sorted(p.name for p in run_dir.iterdir() if p.name != LOCK)
-            if taken and not overwrite:
-                raise RunDirError(
-                    f"{run_dir} already holds a run ({', '.join(taken[:4])}"
-                    f"{', ...' if len(taken) > 4 else ''}); pass --overwrite to replace it, "
-                    f"or --resume {run_dir} to continue it")
             if taken and "config.json" not in taken:
                 # --overwrite empties a run, not any directory (--run-dir . or runs)
                 raise RunDirError(
                     f"{run_dir} holds files but no run (no config.json): --overwrite only "
                     "replaces a jaxloco run directory; pick a new or empty --run-dir")
+            if taken and not overwrite:
+                raise RunDirError(
+                    f"{run_dir} already holds a run ({', '.join(taken[:4])}"
+                    f"{', ...' if len(taken) > 4 else ''}); pass --overwrite to replace it, "
+                    f"or --resume {run_dir} to continue it")
             for name in taken:
                 path = run_dir / name
                 if path.is_dir() and not path.is_symlink():
