@@ -79,13 +79,14 @@ def main(argv: list[str] | None = None) -> int:
 
     import jax
 
-    with contextlib.redirect_stdout(sys.stderr):  # mujoco.mjx prints "Failed to import
-        from mujoco import mjx  # noqa: F401     # warp" (its optional backend) to stdout
-    import envs  # noqa: F401  (registers the task definitions)
-    from jaxloco.deployment.numpy_policy import NumpyPolicy, PolicyFileError
-    from jaxloco.evaluation import evaluate as ev
-    from jaxloco.running.experiment import enable_compilation_cache
-    from jaxloco.tasks import get_task
+    # Import-time notes (mujoco.mjx prints some) go to stderr, as in train.py: stdout is
+    # the report.
+    with contextlib.redirect_stdout(sys.stderr):
+        import envs  # noqa: F401  (registers the task definitions)
+        from jaxloco.deployment.numpy_policy import NumpyPolicy, PolicyFileError
+        from jaxloco.evaluation import evaluate as ev
+        from jaxloco.running.experiment import enable_compilation_cache
+        from jaxloco.tasks import get_task
 
     enable_compilation_cache()
 
@@ -104,10 +105,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.backend == "mujoco":
         from jaxloco.evaluation.sim2sim import evaluate_native
 
-        robot = task.config().robot
-        if policy.meta["robot"] != robot:  # the native scene is the policy's robot's
-            print(f"error: {path} drives robot {policy.meta['robot']!r}, {name} simulates "
-                  f"{robot!r}", file=sys.stderr)
+        from jaxloco.robots import get_robot
+
+        # the native scene is the policy's robot's: refuse another robot's task
+        if not _check_robot(policy, get_robot(task.config().robot), path, name):
             return 2
 
         from jaxloco.evaluation.sim2sim import native_model
@@ -170,9 +171,15 @@ def _check_policy(policy, env, path, name) -> bool:
         print(f"error: {path} outputs {policy.weights[-1][0].shape[1]} actions, {name} takes "
               f"{env.action_size}", file=sys.stderr)
         return False
-    if (policy.meta["robot"], policy.joint_names) != (env.robot.name, list(env.robot.joint_names)):
+    return _check_robot(policy, env.robot, path, name)
+
+
+def _check_robot(policy, robot, path, name) -> bool:
+    """The policy drives ``robot`` (a ``jaxloco.robots`` description) in its joint order;
+    else an error."""
+    if (policy.meta["robot"], policy.joint_names) != (robot.name, list(robot.joint_names)):
         print(f"error: {path} drives robot {policy.meta['robot']!r}, {name} simulates "
-              f"{env.robot.name!r} (or another joint order)", file=sys.stderr)
+              f"{robot.name!r} (or another joint order)", file=sys.stderr)
         return False
     return True
 
