@@ -21,6 +21,7 @@ Each row has the overall and per-command linear and yaw-rate errors and falls, a
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 from concurrent.futures import ProcessPoolExecutor
@@ -33,20 +34,37 @@ VARIANTS = ("stock", *PARTS, "integrator+joint_friction+self_collision", "all")
 DEFAULT_COMMANDS = ((1.0, 0.5, 0.0), (1.0, 0.0, 0.0), (0.5, -0.5, 0.5), (0.0, 0.0, 0.0))
 
 
+def parts_of(variant: str) -> tuple[str, ...]:
+    """The settings a variant takes from the training model; SystemExit on an unknown one."""
+    parts = {"stock": (), "all": PARTS}.get(variant, tuple(variant.split("+")))
+    bad = [p for p in parts if p not in PARTS]
+    if bad:
+        raise SystemExit(f"error: --variants {variant}: unknown {bad}; the parts are "
+                         f"{', '.join(PARTS)} (joined by '+'), or stock, all")
+    return parts
+
+
+@functools.lru_cache(maxsize=None)
+def training_model(env_name: str):
+    """The MuJoCo model the task's MJX model is built from (read, never changed)."""
+    import envs  # noqa: F401  (registers the task definitions)
+    from jaxloco.tasks import get_task
+
+    return get_task(env_name).make().mj_model
+
+
 def scene(policy, variant: str):
     """The stock scene with ``variant``'s settings taken from the policy's training model."""
     import mujoco
     import numpy as np
 
-    import envs  # noqa: F401  (registers the task definitions)
     from jaxloco.evaluation.sim2sim import native_model
-    from jaxloco.tasks import get_task
 
     model = native_model(policy.meta["robot"])
-    if variant == "stock":
+    parts = parts_of(variant)
+    if not parts:
         return model
-    train = get_task(policy.meta["env"]).make().mj_model
-    parts = PARTS if variant == "all" else tuple(variant.split("+"))
+    train = training_model(policy.meta["env"])
     if "integrator" in parts:
         model.opt.timestep, model.opt.integrator = train.opt.timestep, train.opt.integrator
         euler_damp = int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
@@ -120,10 +138,7 @@ def main() -> int:
     if not Path(args.policy).is_file():
         raise SystemExit(f"error: --policy {args.policy}: no such file")
     for v in args.variants:
-        bad = [p for p in v.split("+") if p not in PARTS] if v not in ("stock", "all") else []
-        if bad:
-            raise SystemExit(f"error: --variants {v}: unknown {bad}; the parts are "
-                             f"{', '.join(PARTS)} (joined by '+'), or stock, all")
+        parts_of(v)
     mjx = json.loads(args.mjx.read_text()) if args.mjx else None
     if mjx is not None and "per_command" not in mjx:
         raise SystemExit(f"error: --mjx {args.mjx} is not an eval.py report of a velocity task")
