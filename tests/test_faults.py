@@ -352,6 +352,24 @@ def test_overwrite_replaces_only_a_run_and_a_file_is_no_run_dir(tmp_path):
     assert afile.read_text() == "x"
 
 
+def test_run_dir_is_refused_before_the_env_is_built(tmp_path, monkeypatch):
+    """A taken --run-dir is refused at once, not after the minutes of building the env."""
+    taken = tmp_path / "run"
+    taken.mkdir()
+    (taken / "config.json").write_text("{}")
+
+    def build(_config):
+        raise AssertionError("the env was built before the run directory was checked")
+
+    monkeypatch.setattr(experiment, "build_env", build)
+    config = tiny_config()
+    with pytest.raises(RunDirError, match="already holds a run"):
+        experiment.run(config, taken)
+    assert sorted(p.name for p in taken.iterdir()) == ["config.json"]
+    with pytest.raises(RunDirError, match="cannot be a run directory"):
+        experiment.run(config, taken / "config.json")
+
+
 @pytest.mark.parametrize("args, expected", [
     (["--episodes", "0"], "--episodes 0: needs at least 1"),
     (["--seconds", "-3"], "needs a positive episode length"),

@@ -176,6 +176,8 @@ def run(config: ExperimentConfig, run_dir: str | Path | None = None, resume: boo
     if run_dir is None and jax.process_count() > 1:  # each host would name its own
         raise cfglib.ConfigError("a multi-host run needs --run-dir, the same on every host")
     history = _check_resume(config, run_dir) if resume else None
+    if run_dir is not None and jax.process_index() == 0:  # before minutes of env building
+        rundir.check(run_dir, fresh=not resume, overwrite=overwrite)
     env = build_env(config)
     trainer = make_train(config.ppo, env, device_mesh(config))
     run_dir = Path(run_dir) if run_dir is not None else rundir.new_run_dir(config.env_name)

@@ -116,6 +116,30 @@ class RunLock:
         os.close(self.fd)
 
 
+def check(run_dir: str | Path, fresh: bool, overwrite: bool = False) -> list[str]:
+    """Refuse (RunDirError, one line) a ``run_dir`` that ``claim`` would refuse, without
+    writing anything, so that a caller can do so before the minutes of building an env;
+    returns the names a fresh claim will delete. A directory in use is refused by the
+    claim's lock only."""
+    run_dir = Path(run_dir)
+    if run_dir.exists() and not run_dir.is_dir():
+        raise RunDirError(f"--run-dir {run_dir} cannot be a run directory: it is a file")
+    if not fresh or not run_dir.exists():
+        return []
+    taken = sorted(p.name for p in run_dir.iterdir() if p.name != LOCK)
+    if taken and "config.json" not in taken:
+        # --overwrite empties a run, not any directory (--run-dir . or runs)
+        raise RunDirError(
+            f"{run_dir} holds files but no run (no config.json): --overwrite only "
+            "replaces a jaxloco run directory; pick a new or empty --run-dir")
+    if taken and not overwrite:
+        raise RunDirError(
+            f"{run_dir} already holds a run ({', '.join(taken[:4])}"
+            f"{', ...' if len(taken) > 4 else ''}); pass --overwrite to replace it, "
+            f"or --resume {run_dir} to continue it")
+    return taken
+
+
 @contextlib.contextmanager
 def claim(run_dir: str | Path, fresh: bool, overwrite: bool = False,
           primary: bool = True) -> Iterator[RunLock | None]:
@@ -138,24 +162,12 @@ def claim(run_dir: str | Path, fresh: bool, overwrite: bool = False,
         if lock.taken_over:
             print(f"note: took over the lock of {_named(lock.taken_over)}, which is not "
                   "running", file=sys.stderr)
-        if fresh:
-            taken = sorted(p.name for p in run_dir.iterdir() if p.name != LOCK)
-            if taken and "config.json" not in taken:
-                # --overwrite empties a run, not any directory (--run-dir . or runs)
-                raise RunDirError(
-                    f"{run_dir} holds files but no run (no config.json): --overwrite only "
-                    "replaces a jaxloco run directory; pick a new or empty --run-dir")
-            if taken and not overwrite:
-                raise RunDirError(
-                    f"{run_dir} already holds a run ({', '.join(taken[:4])}"
-                    f"{', ...' if len(taken) > 4 else ''}); pass --overwrite to replace it, "
-                    f"or --resume {run_dir} to continue it")
-            for name in taken:
-                path = run_dir / name
-                if path.is_dir() and not path.is_symlink():
-                    shutil.rmtree(path)
-                else:
-                    path.unlink()
+        for name in check(run_dir, fresh, overwrite):  # again, now that this process holds it
+            path = run_dir / name
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path)
+            else:
+                path.unlink()
         yield lock
     finally:
         lock.release()
