@@ -88,6 +88,10 @@ def main(argv: list[str] | None = None) -> int:
     except refusals as err:
         return _refuse(err)
     if args.print_config:
+        try:  # what training would refuse (collider sets, walker files) is refused here too
+            experiment.build_env(cfglib.validate(config))  # under a second: no compile
+        except refusals as err:
+            return _refuse(err)
         print(cfglib.dumps(config))
         return 0
     n_dev = config.run.devices or jax.device_count()

@@ -331,6 +331,14 @@ def test_print_config_is_json_alone():
     assert "No GPU found" in proc.stderr  # the preset note goes to stderr
 
 
+def test_print_config_refuses_what_training_would(capsys):
+    """--print-config builds the env (no compile) and so refuses a config that training
+    would: here, a hierarchical walker file that is not there."""
+    _refused(["--env", "g1_push_cart", "--preset", "cpu", "--print-config", "env.hierarchy.walker=nowhere.npz"],
+             capsys, "no policy file at nowhere.npz")
+    assert capsys.readouterr().out == ""
+
+
 def test_overwrite_replaces_only_a_run_and_a_file_is_no_run_dir(tmp_path):
     """--overwrite empties a run directory, never a directory of other files (a typo such as
     --run-dir . would empty the checkout); a file given as --run-dir is one error line."""
