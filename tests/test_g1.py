@@ -60,6 +60,84 @@ def test_training_model():
         rb.build_spec(robot, rb.PhysicsConfig(colliders=("arms",)))
 
 
+@pytest.fixture(scope="module")
+def g1_self_collision_model():
+    return rb.build_spec(get_robot("g1"),
+                         rb.PhysicsConfig(self_collisions=("wrists_hips",))).compile()
+
+
+def test_self_collision_pairs(g1_self_collision_model):
+    """"wrists_hips" adds exactly four explicit pairs, wrist against hip on each side, whose
+    shapes collide with nothing else (contype = conaffinity = 0); off by default."""
+    model = g1_self_collision_model
+    pairs = {frozenset((model.geom(int(a)).name, model.geom(int(b)).name))
+             for a, b in zip(model.pair_geom1, model.pair_geom2)}
+    assert model.npair == 4 and pairs == {frozenset((f"{side}_wrist", f"{side}_{hip}"))
+                                          for side in ("left", "right")
+                                          for hip in ("hip_roll", "hip_motor")}
+    for side in ("left", "right"):
+        bodies = {"wrist": "wrist_yaw_link", "hip_roll": "hip_roll_link",
+                  "hip_motor": "hip_pitch_link"}
+        for part, body in bodies.items():
+            geom = model.geom(f"{side}_{part}")
+            assert model.body(int(geom.bodyid[0])).name == f"{side}_{body}"
+            assert geom.contype[0] == 0 and geom.conaffinity[0] == 0
+    assert rb.build_spec(get_robot("g1")).compile().npair == 0
+    with pytest.raises(ValueError, match="no sets \\['elbows_knees'\\]"):
+        rb.build_spec(get_robot("g1"), rb.PhysicsConfig(self_collisions=("elbows_knees",)))
+
+
+def _wrist_hip(model, side: str, shoulder_roll: float | None = None
+               ) -> tuple[list[float], float]:
+    """Standing in the default pose, one shoulder's roll set if given (left-side sign):
+    the signed distances of that side's wrist-hip contacts from mj_forward, and the stock
+    meshes' smallest wrist-hip distance in the same pose."""
+    from jaxloco.evaluation.sim2sim import native_model
+
+    robot = get_robot("g1")
+    stock = native_model("g1")
+    sign = 1.0 if side == "left" else -1.0
+    datas = []
+    for m in (model, stock):
+        data = mujoco.MjData(m)
+        data.qpos[2], data.qpos[3] = 0.8, 1.0
+        for name, q in zip(robot.joint_names, robot.default_pose):
+            data.qpos[m.joint(name).qposadr[0]] = q
+        if shoulder_roll is not None:
+            data.qpos[m.joint(f"{side}_shoulder_roll_joint").qposadr[0]] = sign * shoulder_roll
+        mujoco.mj_forward(m, data)
+        datas.append(data)
+    data, sdata = datas
+    wrist = model.geom(f"{side}_wrist").id
+    pairs = {frozenset((wrist, model.geom(f"{side}_{h}").id)) for h in ("hip_roll", "hip_motor")}
+    dists = [float(c.dist) for c in data.contact[:data.ncon]
+             if frozenset((int(c.geom1), int(c.geom2))) in pairs]
+
+    def meshes(*bodies: str) -> list[int]:
+        ids = {stock.body(f"{side}_{b}").id for b in bodies}
+        return [g for g in range(stock.ngeom)
+                if stock.geom_bodyid[g] in ids and stock.geom_contype[g]]
+
+    fromto = np.zeros(6)
+    mesh = min(mujoco.mj_geomDistance(stock, sdata, a, b, 0.1, fromto)
+               for a in meshes("wrist_yaw_link", "wrist_pitch_link")
+               for b in meshes("hip_roll_link", "hip_pitch_link"))
+    return dists, mesh
+
+
+@pytest.mark.parametrize("side", ["left", "right"])
+def test_wrist_pressed_on_hip_collides(g1_self_collision_model, side):
+    """The arm swung in (shoulder roll 0.16 -> 0.04 rad) presses the wrist onto the hip: the
+    stock meshes overlap, and so do the added shapes, which mj_forward reports as a contact
+    (about 6 mm deep); in the default pose the wrist is over 2 cm clear, and no contact."""
+    model = g1_self_collision_model
+    dists, mesh = _wrist_hip(model, side, shoulder_roll=0.04)
+    assert mesh < 0 and dists and min(dists) < 0, (mesh, dists)
+    assert abs(min(dists) - mesh) < 0.003
+    dists, mesh = _wrist_hip(model, side)
+    assert mesh > 0.02 and not dists, (mesh, dists)
+
+
 def test_explicit_pd_is_stable_at_the_gains(g1_env):
     """dt * Kd / I well below the explicit PD law's stability bound of 2 on every joint (I
     from the mass matrix in the default pose): at most 1 except Isaac Lab's hip-yaw gain

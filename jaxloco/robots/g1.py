@@ -99,12 +99,28 @@ _ADDED = {
     "thigh": ("hip_yaw_link", CAPSULE, 0.055, (0, 0, -0.03, -0.06, 0, -0.17)),
     "hand": ("wrist_yaw_link", CAPSULE, 0.035, (0.07, 0, 0, 0.15, -0.02, 0)),
 }
+# Self-collision shapes only (never against the ground) where a trained gait makes the stock
+# meshes touch: policies/g1_flat.npz in the stock scene brushes a wrist mesh (wrist pitch or
+# yaw link) on a hip-roll or hip-pitch mesh in about 20% of control steps, and nothing else
+# above 1%. bench/fit_self_collisions.py fits these three shapes to the meshes' signed
+# distance over 3,600 such states (both sides, mirrored): 1.0 mm mean error where the meshes
+# are within 3 cm; 316 of the 341 touching states touch, and 98 of the 3,259 others
+# (results/g1_self_collisions.json).
+_SELF_ONLY = {
+    "wrist": ("wrist_yaw_link", CAPSULE, 0.026, (0.023, -0.004, -0.007, 0.043, 0.0, 0.008)),
+    "hip_roll": ("hip_roll_link", CAPSULE, 0.036, (0.048, 0.006, -0.003, -0.011, 0.007, -0.004)),
+    "hip_motor": ("hip_pitch_link", SPHERE, 0.036, (-0.011, 0.030, 0.014)),
+}
 _TORSO = {
     "torso_collision": (CAPSULE, 0.09, (0.01, 0, 0.08, 0.01, 0, 0.2)),
     "head_collision": (SPHERE, 0.06, (0, 0, 0.43)),
 }
 COLLIDERS = {f"{part}s": tuple(f"{side}_{part}" for side in ("left", "right"))
              for part in _ADDED}
+
+SELF_COLLISIONS = {"wrists_hips": tuple((f"{side}_wrist", f"{side}_{hip}")
+                                        for side in ("left", "right")
+                                        for hip in ("hip_roll", "hip_motor"))}
 
 
 def _mirror(where: tuple[float, ...], side: str) -> tuple[float, ...]:
@@ -125,7 +141,7 @@ def _prepare(spec: mujoco.MjSpec) -> None:
     for body, names in zip(FOOT_BODIES, FOOT_GEOMS):
         name_geoms(spec, body, SPHERE, names)
     for side in ("left", "right"):
-        for part, (body, kind, radius, where) in _ADDED.items():
+        for part, (body, kind, radius, where) in {**_ADDED, **_SELF_ONLY}.items():
             _add(spec.body(f"{side}_{body}"), f"{side}_{part}", kind, radius,
                  _mirror(where, side))
     for name, (kind, radius, where) in _TORSO.items():
@@ -157,5 +173,6 @@ ROBOT = Robot(
     foot_geoms=FOOT_GEOMS,
     foot_site_pos=(0.035, 0.0, -0.035),
     colliders=COLLIDERS,
+    self_collisions=SELF_COLLISIONS,
     prepare=_prepare,
 )

@@ -46,6 +46,9 @@ class PhysicsConfig:
     """Sets of the robot's ``Robot.colliders`` (e.g. "knees", "shins") that collide with the
     ground besides the feet, so that a leg cannot pass through a stair edge. Each shape
     costs height-field collision work (bench/colliders.py measures it); none by default."""
+    self_collisions: tuple[str, ...] = ()
+    """Sets of the robot's ``Robot.self_collisions`` (geom pairs, e.g. "wrists_hips") that
+    collide with each other; none by default."""
 
 
 def menagerie_file(folder: str, name: str) -> Path:
@@ -96,6 +99,12 @@ class Robot:
     colliders: Mapping[str, tuple[str, ...]] = dataclasses.field(default_factory=dict)
     """Named sets of primitive collision geoms besides the feet (``prepare`` may name or add
     them) that ``PhysicsConfig.colliders`` can switch on against the ground."""
+    self_collisions: Mapping[str, tuple[tuple[str, str], ...]] = dataclasses.field(
+        default_factory=dict)
+    """Named sets of pairs of the robot's primitive geoms that ``PhysicsConfig.
+    self_collisions`` can switch on as explicit contact pairs (MJX checks only these pairs,
+    not every shape against every other): where the stock model's meshes touch each other
+    in a gait (e.g. the G1's wrists brushing its hips)."""
     hand_bodies: tuple[str, ...] = ()
     prepare: Callable[[mujoco.MjSpec], None] | None = None
     """Robot-specific edits of the stock spec before jaxloco's (e.g. naming the foot geoms)."""
@@ -201,6 +210,19 @@ def build_spec(robot: Robot, physics: PhysicsConfig = PhysicsConfig(), *, visual
     if found != feet | legs:
         raise ValueError(f"robot {robot.name}: geoms {sorted(feet | legs - found)} are not in "
                          "the model")
+    unknown = sorted(set(physics.self_collisions) - set(robot.self_collisions))
+    if unknown:
+        raise ValueError(f"env.physics.self_collisions: robot {robot.name} has no sets "
+                         f"{unknown} (it has {', '.join(sorted(robot.self_collisions)) or 'none'})")
+    primitives = {g.name for g in spec.geoms if int(g.type) in _PRIMITIVES}
+    for key in physics.self_collisions:
+        for pair in robot.self_collisions[key]:
+            missing = [name for name in pair if name not in primitives]
+            if missing:
+                raise ValueError(f"robot {robot.name}: self-collision geoms {missing} are not "
+                                 "boxes, capsules or spheres of the model")
+            spec.add_pair(name=f"{pair[0]}__{pair[1]}", geomname1=pair[0], geomname2=pair[1],
+                          condim=3, friction=[1.0, 1.0, 0.005, 0.0001, 0.0001])
     for i, body in enumerate(robot.foot_bodies):
         spec.body(body).add_site(name=robot.foot_site(i), pos=list(robot.foot_site_pos))
     torque_motors(spec, robot.joint_names, robot.effort_limit)
