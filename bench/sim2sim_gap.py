@@ -45,16 +45,28 @@ def parts_of(variant: str) -> tuple[str, ...]:
 
 
 @functools.lru_cache(maxsize=None)
-def training_model(env_name: str):
-    """The MuJoCo model the task's MJX model is built from (read, never changed)."""
+def training_model(env_name: str, overrides: tuple[str, ...] = ()):
+    """The MuJoCo model the task's MJX model is built from, with dotted config ``overrides``
+    (read, never changed)."""
     import envs  # noqa: F401  (registers the task definitions)
+    from jaxloco import config as cfglib
     from jaxloco.tasks import get_task
 
-    return get_task(env_name).make().mj_model
+    task = get_task(env_name)
+    return task.make(cfglib.override(task.config(), list(overrides))).mj_model
 
 
-def scene(policy, variant: str):
-    """The stock scene with ``variant``'s settings taken from the policy's training model."""
+def physics_overrides(policy) -> tuple[str, ...]:
+    """The policy's own training physics (its file's ``physics``, exported since the G1's
+    self-collisions) as overrides; () for an older file: the task's defaults."""
+    physics = policy.meta.get("physics") or {}
+    return tuple(f"physics.{k}=({','.join(map(str, v))})" if isinstance(v, list)
+                 else f"physics.{k}={v}" for k, v in physics.items())
+
+
+def scene(policy, variant: str, train_overrides: tuple[str, ...] = ()):
+    """The stock scene with ``variant``'s settings taken from the policy's training model
+    (its file's physics, then ``train_overrides``, e.g. for a file without them)."""
     import mujoco
     import numpy as np
 
@@ -64,7 +76,7 @@ def scene(policy, variant: str):
     parts = parts_of(variant)
     if not parts:
         return model
-    train = training_model(policy.meta["env"])
+    train = training_model(policy.meta["env"], physics_overrides(policy) + train_overrides)
     if "integrator" in parts:
         model.opt.timestep, model.opt.integrator = train.opt.timestep, train.opt.integrator
         euler_damp = int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
@@ -94,9 +106,9 @@ def run_variant(job: tuple) -> dict:
     from jaxloco.deployment.numpy_policy import NumpyPolicy
     from jaxloco.evaluation.sim2sim import evaluate_native
 
-    path, variant, commands, episodes, seconds, seed = job
+    path, variant, commands, episodes, seconds, seed, train_set = job
     policy = NumpyPolicy.load(path)
-    model = scene(policy, variant)
+    model = scene(policy, variant, train_set)
     report = evaluate_native(policy, np.asarray(commands), episodes, seconds, seed=seed,
                              model=model)
     return {"variant": variant, "timestep": float(model.opt.timestep),
@@ -133,6 +145,10 @@ def main() -> int:
                         help=f"stock, all, or {', '.join(PARTS)} joined by '+'")
     parser.add_argument("--mjx", type=Path, help="eval.py JSON of the same policy in MJX")
     parser.add_argument("--jobs", type=int, default=2, help="variants run in parallel")
+    parser.add_argument("--train-set", nargs="+", default=[], metavar="FIELD=VALUE",
+                        help="env config overrides of the training model (physics.joint_"
+                        "frictionloss=0 ...), after the policy file's own physics; for files "
+                        "exported without them, whose training model is the task's default")
     parser.add_argument("--out", type=Path, help="also write the JSON here")
     args = parser.parse_args()
     if not Path(args.policy).is_file():
@@ -152,8 +168,8 @@ def main() -> int:
         task = get_task(NumpyPolicy.load(args.policy).meta["env"])
         commands = ev.command_grid(ev.grid_for(task.config().commands)).tolist()
     commands = [tuple(float(x) for x in c) for c in commands]
-    jobs = [(args.policy, v, commands, args.episodes, args.seconds, args.seed)
-            for v in args.variants]
+    jobs = [(args.policy, v, commands, args.episodes, args.seconds, args.seed,
+             tuple(args.train_set)) for v in args.variants]
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         rows = list(pool.map(run_variant, jobs))
     stock = next((r for r in rows if r["variant"] == "stock"), None)
@@ -166,7 +182,8 @@ def main() -> int:
         o = row["overall"]
         print(json.dumps({"variant": row["variant"], **{k: round(v, 4) for k, v in o.items()
                                                         if isinstance(v, float)}}), flush=True)
-    result = {"policy": args.policy, "commands": commands, "episodes": args.episodes,
+    result = {"policy": args.policy, "train_set": args.train_set, "commands": commands,
+              "episodes": args.episodes,
               "seed": args.seed, "device": "cpu (native MuJoCo)", "rows": rows}
     if args.out:
         args.out.write_text(json.dumps(result, indent=1))

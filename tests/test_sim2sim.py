@@ -181,12 +181,13 @@ def test_gap_bench_changes_one_setting_at_a_time():
     scene to the training model's, and evaluate_native runs in the scene it is given."""
     import mujoco
 
-    from bench.sim2sim_gap import scene
+    from bench.sim2sim_gap import physics_overrides, scene, training_model
     from jaxloco.deployment.numpy_policy import NumpyPolicy
-    from jaxloco.tasks import get_task
 
     policy = NumpyPolicy.load("policies/g1_flat.npz")
-    train = get_task("g1_flat").make().mj_model
+    # a training model without the stock joint friction, so that the variant changes it
+    old = ("physics.joint_frictionloss=0.0",)
+    train = training_model("g1_flat", physics_overrides(policy) + old)
     stock = scene(policy, "stock")
 
     def pairs(m):
@@ -200,7 +201,7 @@ def test_gap_bench_changes_one_setting_at_a_time():
     assert integ.opt.timestep == train.opt.timestep != stock.opt.timestep
     assert integ.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
     assert integ.opt.iterations == stock.opt.iterations
-    fric = scene(policy, "joint_friction")
+    fric = scene(policy, "joint_friction", old)
     np.testing.assert_array_equal(fric.dof_frictionloss[dofs], train.dof_frictionloss[
         [train.joint(n).dofadr[0] for n in policy.joint_names]])
     assert np.any(stock.dof_frictionloss[dofs] != fric.dof_frictionloss[dofs])

@@ -210,6 +210,7 @@ def test_exported_policy_matches_jax(straight_run):
     meta = policy.meta
     assert meta["action_scale"] == 0.5 and meta["ctrl_dt"] == 0.02
     assert meta["physics_dt"] == 0.005 and len(meta["joint_names"]) == 19
+    assert meta["physics"] == json.loads(json.dumps(cfglib.to_dict(config.env.physics)))
     assert [n for n, _ in policy.obs_layout][:3] == ["base_lin_vel", "base_ang_vel",
                                                      "projected_gravity"]
     target_q = policy.joint_targets(np.zeros(19))

@@ -30,6 +30,7 @@ from brax.envs.base import Env, State
 from flax import struct
 from mujoco import mjx
 
+from jaxloco import config as cfglib
 from jaxloco import math as jmath
 from jaxloco import precision
 from jaxloco.robots import get_robot
@@ -229,6 +230,8 @@ class RobotEnv(Env):
         return {**self.robot.facts(), "obs_layout": [list(x) for x in self.policy_layout],
                 "ctrl_dt": self.config.ctrl_dt, "physics_dt": self.config.physics.timestep,
                 "spawn_height": self.spawn_height,
+                # the training model's settings, for sim-to-sim (bench/sim2sim_gap.py)
+                "physics": cfglib.to_dict(self.config.physics),
                 "base_frame": f"{self.robot.base_body}; joint_pos is relative to default_pose"}
 
     # ----------------------------------------------------------------- Brax contract
