@@ -41,8 +41,11 @@ def default_config() -> VelocityConfig:
     return VelocityConfig(
         robot="g1",
         # Only the feet collide with the terrain, as on h1_rough; env.physics.colliders=shins
-        # or shins,thighs adds leg capsules (README, "Leg collisions").
-        physics=PhysicsConfig(ground_friction=0.5, joint_frictionloss=0.1),
+        # or shins,thighs adds leg capsules (README, "Leg collisions"). Joint friction
+        # 0.2 N m x U(0.5, 2) spans Menagerie's 0.3, and the wrists collide with the hips, as
+        # on g1_flat (the stock model's settings the native gap is most sensitive to).
+        physics=PhysicsConfig(ground_friction=0.5, joint_frictionloss=0.2,
+                              self_collisions=("wrists_hips",)),
         rewards=isaac_g1_rewards(), termination=G1_TERMINATION,
         terrain_enabled=True, height_scan=HeightScanConfig(enabled=True),
         randomization_enabled=True,
