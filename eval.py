@@ -200,7 +200,8 @@ def _episodes(args, task, policy, path, name) -> int:
     from jaxloco.tasks.manipulation import with_hierarchy_of
 
     # a hierarchical policy file runs with the walker it embeds
-    config = with_hierarchy_of(man.eval_config(task.config(), noise=args.noise), policy, path)
+    config = with_hierarchy_of(man.eval_config(_task_config(task, policy, name),
+                                               noise=args.noise), policy, path)
     if args.seconds:
         config = dataclasses.replace(config, episode_length_s=args.seconds)
     env = task.make(config)
@@ -242,17 +243,25 @@ def _episodes(args, task, policy, path, name) -> int:
 
 
 def _task_config(task, policy, name):
-    """The task's default config, on the terrain the policy was trained on (its file records
-    the terrain config; a task evaluated under another name keeps its own)."""
+    """The task's default config, with the terrain and the physics (timestep, joint friction,
+    colliding shapes) the policy was trained with, which its file records (older files: no
+    physics, the task's defaults); a task evaluated under another name keeps its own."""
     import dataclasses
 
     from jaxloco import config as cfglib
+    from jaxloco.sim.robot import PhysicsConfig
     from jaxloco.sim.terrain import TerrainConfig
 
     config = task.config()
+    if policy.meta["env"] != name:
+        return config
     saved = policy.meta.get("terrain")
-    if saved and policy.meta["env"] == name and getattr(config, "terrain_enabled", False):
+    if saved and getattr(config, "terrain_enabled", False):
         config = dataclasses.replace(config, terrain=cfglib.from_dict(TerrainConfig, saved))
+    physics = policy.meta.get("physics")
+    if physics:
+        config = dataclasses.replace(config, physics=cfglib.from_dict(PhysicsConfig, physics,
+                                                                      "physics"))
     return config
 
 

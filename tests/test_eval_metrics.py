@@ -118,3 +118,22 @@ def test_a_fall_at_step_k_ends_the_episode_there(tmp_path):
     assert overall["episode_length_s"] == pytest.approx(4.5 * dt)
     # the recorded trajectory of the first forward episode stops at its fall
     assert [len(q) for q in report["qpos"]] == [FALL_STEP, STEPS]
+
+
+def test_eval_uses_the_physics_the_policy_trained_with():
+    """eval.py builds the task with the physics its policy file records (the training
+    model), and the task's defaults for an older file without it or under another name."""
+    import types
+
+    import eval as eval_cli
+    from jaxloco.tasks import get_task
+
+    task = get_task("g1_flat")
+    trained = {**task.config().physics.__dict__, "joint_frictionloss": 0.0,
+               "self_collisions": []}
+    policy = types.SimpleNamespace(meta={"env": "g1_flat", "physics": trained})
+    physics = eval_cli._task_config(task, policy, "g1_flat").physics
+    assert physics.joint_frictionloss == 0.0 and physics.self_collisions == ()
+    older = types.SimpleNamespace(meta={"env": "g1_flat"})
+    assert eval_cli._task_config(task, older, "g1_flat").physics == task.config().physics
+    assert eval_cli._task_config(task, policy, "g1_rough").physics == task.config().physics
