@@ -4,6 +4,10 @@
 
     python bench/colliders.py --env h1_rough --sets none knees shins knees,shins
     python bench/colliders.py --env g1_rough --sets none shins shins,thighs --num-envs 8192
+    python bench/colliders.py --env g1_flat --field self_collisions --sets none wrists_hips
+
+--field self_collisions compares choices of env.physics.self_collisions (the robot's
+self-collision pairs) instead, the task's other settings as they are.
 
 raw: a jitted lax.scan of the vmapped env step with uniform random actions (no learning,
 no resets), as bench/throughput.py's raw rate. Each row gives the median over the rounds
@@ -26,6 +30,8 @@ def main() -> int:
     parser.add_argument("--env", default="h1_rough")
     parser.add_argument("--sets", nargs="+", default=["none", "knees,shins"],
                         help="collider choices: comma-separated set names, 'none' for feet only")
+    parser.add_argument("--field", choices=("colliders", "self_collisions"),
+                        default="colliders", help="the env.physics field the sets are for")
     parser.add_argument("--num-envs", type=int, default=8192)
     parser.add_argument("--raw-steps", type=int, default=100)
     parser.add_argument("--rounds", type=int, default=3)
@@ -44,7 +50,7 @@ def main() -> int:
     for sets in args.sets:
         value = "" if sets == "none" else sets
         config = cfglib.override(experiment.default_config(args.env),
-                                 [f"env.physics.colliders=({value})"])
+                                 [f"env.physics.{args.field}=({value})"])
         env = experiment.build_env(config)
         roll = jax.jit(random_steps(env, args.num_envs, args.raw_steps))
         state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0),
@@ -63,7 +69,7 @@ def main() -> int:
     rows = []
     for run in runs:
         median = sorted(run["times"])[len(run["times"]) // 2]
-        rows.append({"env": args.env, "colliders": run["sets"], "num_envs": args.num_envs,
+        rows.append({"env": args.env, args.field: run["sets"], "num_envs": args.num_envs,
                      "raw_env_steps_per_s": args.num_envs * args.raw_steps / median,
                      "raw_compile_s": run["compile_s"], "rounds": args.rounds,
                      "device": device.device_kind, "platform": device.platform})
