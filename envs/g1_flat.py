@@ -6,7 +6,7 @@ and lateral commands in [-0.5, 0.5] m/s, on a plane, without height scan, terrai
 or randomisation. The native gap bench (bench/sim2sim_gap.py) found the shipped policy most
 sensitive to two settings of the stock model that training leaves out: Menagerie's joint
 friction (0.3 N m) and the wrists brushing the hips. ``env.physics.joint_frictionloss=0.3
-env.physics.self_collisions=(wrists_hips,)`` trains with both; they are not the defaults until
+env.physics.self_collisions=wrists_hips`` trains with both; they are not the defaults until
 a policy trained with them has been measured (README, g1_flat).
 """
 
