@@ -129,11 +129,15 @@ def test_eval_uses_the_physics_the_policy_trained_with():
     from jaxloco.tasks import get_task
 
     task = get_task("g1_flat")
-    trained = {**task.config().physics.__dict__, "joint_frictionloss": 0.0,
-               "self_collisions": []}
+    default = task.config().physics
+    trained = {**default.__dict__, "joint_frictionloss": 0.3,
+               "self_collisions": ["wrists_hips"], "timestep": 0.004}
+    assert default.joint_frictionloss != 0.3 and default.self_collisions != ("wrists_hips",)
     policy = types.SimpleNamespace(meta={"env": "g1_flat", "physics": trained})
     physics = eval_cli._task_config(task, policy, "g1_flat").physics
-    assert physics.joint_frictionloss == 0.0 and physics.self_collisions == ()
+    assert (physics.joint_frictionloss, physics.self_collisions, physics.timestep) == (
+        0.3, ("wrists_hips",), 0.004)
     older = types.SimpleNamespace(meta={"env": "g1_flat"})
-    assert eval_cli._task_config(task, older, "g1_flat").physics == task.config().physics
-    assert eval_cli._task_config(task, policy, "g1_rough").physics == task.config().physics
+    assert eval_cli._task_config(task, older, "g1_flat").physics == default
+    rough = get_task("g1_rough")   # a g1_flat file evaluated on g1_rough: g1_rough's physics
+    assert eval_cli._task_config(rough, policy, "g1_rough").physics == rough.config().physics

@@ -376,6 +376,14 @@ def test_run_dir_is_refused_before_the_env_is_built(tmp_path, monkeypatch):
     assert sorted(p.name for p in taken.iterdir()) == ["config.json"]
     with pytest.raises(RunDirError, match="cannot be a run directory"):
         experiment.run(config, taken / "config.json")
+    with pytest.raises(RunDirError, match="config.json is not a folder"):
+        experiment.run(config, taken / "config.json" / "run")
+    with rundir.claim(tmp_path / "busy", fresh=True):   # held by a live process (this one)
+        (tmp_path / "busy" / "config.json").write_text("{}")
+        for resume in (False, True):
+            with pytest.raises(RunDirError, match="is in use by pid"):
+                rundir.check(tmp_path / "busy", fresh=not resume, overwrite=True)
+    assert rundir.check(tmp_path / "busy", fresh=False) == []   # released
 
 
 @pytest.mark.parametrize("args, expected", [

@@ -116,15 +116,34 @@ class RunLock:
         os.close(self.fd)
 
 
-def check(run_dir: str | Path, fresh: bool, overwrite: bool = False) -> list[str]:
+def check(run_dir: str | Path, fresh: bool, overwrite: bool = False,
+          held: bool = False) -> list[str]:
     """Refuse (RunDirError, one line) a ``run_dir`` that ``claim`` would refuse, without
-    writing anything, so that a caller can do so before the minutes of building an env;
-    returns the names a fresh claim will delete. A directory in use is refused by the
-    claim's lock only."""
+    writing anything, so that a caller can do so before the minutes of building an env:
+    a file, a folder that cannot be made, one in use by a live process (unless ``held``:
+    this process holds its lock), or, ``fresh``, one that holds files. Returns the names a
+    fresh claim will delete."""
     run_dir = Path(run_dir)
     if run_dir.exists() and not run_dir.is_dir():
         raise RunDirError(f"--run-dir {run_dir} cannot be a run directory: it is a file")
-    if not fresh or not run_dir.exists():
+    if not run_dir.exists():  # the nearest folder that is there must take a new one
+        parent = next(p for p in run_dir.absolute().parents if p.exists())
+        if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+            raise RunDirError(f"--run-dir {run_dir} cannot be a run directory: {parent} is "
+                              f"{'not a folder' if not parent.is_dir() else 'not writable'}")
+        return []
+    lock = run_dir / LOCK
+    if lock.exists() and not held:  # a shared flock tried read-only: writes nothing
+        fd = os.open(lock, os.O_RDONLY)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = _holder(fd)
+            raise RunDirError(f"{run_dir} is in use by {_named(holder)}; wait for that "
+                              "process to finish or stop it first") from None
+        finally:
+            os.close(fd)
+    if not fresh:
         return []
     taken = sorted(p.name for p in run_dir.iterdir() if p.name != LOCK)
     if taken and "config.json" not in taken:
@@ -162,7 +181,7 @@ def claim(run_dir: str | Path, fresh: bool, overwrite: bool = False,
         if lock.taken_over:
             print(f"note: took over the lock of {_named(lock.taken_over)}, which is not "
                   "running", file=sys.stderr)
-        for name in check(run_dir, fresh, overwrite):  # again, now that this process holds it
+        for name in check(run_dir, fresh, overwrite, held=True):  # again, now that it is held
             path = run_dir / name
             if path.is_dir() and not path.is_symlink():
                 shutil.rmtree(path)
