@@ -95,7 +95,8 @@ def main(argv: list[str] | None = None) -> int:
         policy = NumpyPolicy.load(path)
         name = args.env or policy.meta["env"]
         task = get_task(name)
-    except (PolicyFileError, KeyError) as err:
+        ev.trained_config(task, policy.meta, name)  # a record this version cannot read
+    except (PolicyFileError, KeyError, ValueError) as err:
         print(f"error: {err.args[0] if isinstance(err, KeyError) else err}", file=sys.stderr)
         return 2
     if policy.meta["env"] != name:
@@ -243,26 +244,9 @@ def _episodes(args, task, policy, path, name) -> int:
 
 
 def _task_config(task, policy, name):
-    """The task's default config, with the terrain and the physics (timestep, joint friction,
-    colliding shapes) the policy was trained with, which its file records (older files: no
-    physics, the task's defaults); a task evaluated under another name keeps its own."""
-    import dataclasses
+    from jaxloco.evaluation.evaluate import trained_config
 
-    from jaxloco import config as cfglib
-    from jaxloco.sim.robot import PhysicsConfig
-    from jaxloco.sim.terrain import TerrainConfig
-
-    config = task.config()
-    if policy.meta["env"] != name:
-        return config
-    saved = policy.meta.get("terrain")
-    if saved and getattr(config, "terrain_enabled", False):
-        config = dataclasses.replace(config, terrain=cfglib.from_dict(TerrainConfig, saved))
-    physics = policy.meta.get("physics")
-    if physics:
-        config = dataclasses.replace(config, physics=cfglib.from_dict(PhysicsConfig, physics,
-                                                                      "physics"))
-    return config
+    return trained_config(task, policy.meta, name)
 
 
 def _commands(args, task):

@@ -12,9 +12,13 @@ mujoco`` runs it):
   integrator        the training model's timestep and integrator (Euler, Euler damping off);
   solver            the training model's Newton iterations and line-search iterations;
   joint_friction    the training model's dry friction on the policy's joints;
-  self_collision    the robot's shapes collide with the world only, not with each other;
+  self_collision    the robot's shapes collide with the world only, not with each other (as
+                    trained by a policy without ``physics.self_collisions``; for one with
+                    them, this also drops the contacts it trained with);
   A+B...            several of them together; "all" is all four.
-Each row has the overall and per-command linear and yaw-rate errors and falls, and, with
+The training model is the one the policy file records (``meta.physics``; a file exported
+before it had none: the task's defaults), then ``--train-set``. Each row has the overall
+and per-command linear and yaw-rate errors and falls, and, with
 --mjx (an eval.py JSON of the same policy in MJX), each error over MJX's at the same commands.
 """
 
@@ -45,23 +49,20 @@ def parts_of(variant: str) -> tuple[str, ...]:
 
 
 @functools.lru_cache(maxsize=None)
-def training_model(env_name: str, overrides: tuple[str, ...] = ()):
-    """The MuJoCo model the task's MJX model is built from, with dotted config ``overrides``
-    (read, never changed)."""
+def training_model(env_name: str, physics: str = "", overrides: tuple[str, ...] = ()):
+    """The MuJoCo model the task's MJX model is built from: its defaults with ``physics``
+    (a policy file's record, as JSON) and dotted ``overrides`` of the env config ("env."
+    may lead them), read, never changed."""
     import envs  # noqa: F401  (registers the task definitions)
     from jaxloco import config as cfglib
+    from jaxloco.evaluation.evaluate import trained_config
     from jaxloco.tasks import get_task
 
     task = get_task(env_name)
-    return task.make(cfglib.override(task.config(), list(overrides))).mj_model
-
-
-def physics_overrides(policy) -> tuple[str, ...]:
-    """The policy's own training physics (its file's ``physics``, exported since the G1's
-    self-collisions) as overrides; () for an older file: the task's defaults."""
-    physics = policy.meta.get("physics") or {}
-    return tuple(f"physics.{k}=({','.join(map(str, v))})" if isinstance(v, list)
-                 else f"physics.{k}={v}" for k, v in physics.items())
+    meta = {"env": env_name, "physics": json.loads(physics) if physics else None}
+    config = cfglib.override(trained_config(task, meta, env_name),
+                             [o.removeprefix("env.") for o in overrides])
+    return task.make(config).mj_model
 
 
 def scene(policy, variant: str, train_overrides: tuple[str, ...] = ()):
@@ -76,7 +77,8 @@ def scene(policy, variant: str, train_overrides: tuple[str, ...] = ()):
     parts = parts_of(variant)
     if not parts:
         return model
-    train = training_model(policy.meta["env"], physics_overrides(policy) + train_overrides)
+    train = training_model(policy.meta["env"], json.dumps(policy.meta.get("physics") or {}),
+                           tuple(train_overrides))
     if "integrator" in parts:
         model.opt.timestep, model.opt.integrator = train.opt.timestep, train.opt.integrator
         euler_damp = int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
@@ -146,7 +148,7 @@ def main() -> int:
     parser.add_argument("--mjx", type=Path, help="eval.py JSON of the same policy in MJX")
     parser.add_argument("--jobs", type=int, default=2, help="variants run in parallel")
     parser.add_argument("--train-set", nargs="+", default=[], metavar="FIELD=VALUE",
-                        help="env config overrides of the training model (physics.joint_"
+                        help="env config overrides of the training model (env.physics.joint_"
                         "frictionloss=0 ...), after the policy file's own physics; for files "
                         "exported without them, whose training model is the task's default")
     parser.add_argument("--out", type=Path, help="also write the JSON here")
@@ -182,7 +184,11 @@ def main() -> int:
         o = row["overall"]
         print(json.dumps({"variant": row["variant"], **{k: round(v, 4) for k, v in o.items()
                                                         if isinstance(v, float)}}), flush=True)
-    result = {"policy": args.policy, "train_set": args.train_set, "commands": commands,
+    from jaxloco.deployment.numpy_policy import NumpyPolicy
+
+    physics = NumpyPolicy.load(args.policy).meta.get("physics")
+    result = {"policy": args.policy, "train_physics": physics or "the task's defaults",
+              "train_set": args.train_set, "commands": commands,
               "episodes": args.episodes,
               "seed": args.seed, "device": "cpu (native MuJoCo)", "rows": rows}
     if args.out:

@@ -42,8 +42,10 @@ def default_config() -> VelocityConfig:
         robot="g1",
         # Only the feet collide with the terrain, as on h1_rough; env.physics.colliders=shins
         # or shins,thighs adds leg capsules (README, "Leg collisions"). Joint friction
-        # 0.2 N m x U(0.5, 2) spans Menagerie's 0.3, and the wrists collide with the hips, as
-        # on g1_flat (the stock model's settings the native gap is most sensitive to).
+        # 0.2 N m x U(0.5, 2) spans Menagerie's 0.3, and the wrists collide with the hips:
+        # the two stock-model settings g1_flat's native gap is most sensitive to (g1_flat
+        # keeps its shipped policy's physics until a retrain with them is measured; on
+        # g1_rough, which has no trained policy yet, they are the defaults to train with).
         physics=PhysicsConfig(ground_friction=0.5, joint_frictionloss=0.2,
                               self_collisions=("wrists_hips",)),
         rewards=isaac_g1_rewards(), termination=G1_TERMINATION,

@@ -334,7 +334,8 @@ def test_print_config_is_json_alone():
 def test_print_config_refuses_what_training_would(capsys):
     """--print-config builds the env (no compile) and so refuses a config that training
     would: here, a hierarchical walker file that is not there."""
-    _refused(["--env", "g1_push_cart", "--preset", "cpu", "--print-config", "env.hierarchy.walker=nowhere.npz"],
+    _refused(["--env", "g1_push_cart", "--preset", "cpu", "--print-config",
+              "env.hierarchy.walker=nowhere.npz"],
              capsys, "no policy file at nowhere.npz")
     assert capsys.readouterr().out == ""
 

@@ -179,15 +179,16 @@ def test_stairs_scene_is_real_boxes(policy_file):
 def test_gap_bench_changes_one_setting_at_a_time():
     """bench/sim2sim_gap.py's scenes: each variant sets only its own settings of the stock
     scene to the training model's, and evaluate_native runs in the scene it is given."""
+    import dataclasses
+
     import mujoco
 
-    from bench.sim2sim_gap import physics_overrides, scene, training_model
+    from bench.sim2sim_gap import scene, training_model
     from jaxloco.deployment.numpy_policy import NumpyPolicy
+    from jaxloco.tasks import get_task
 
     policy = NumpyPolicy.load("policies/g1_flat.npz")
-    # a training model without the stock joint friction, so that the variant changes it
-    old = ("physics.joint_frictionloss=0.0",)
-    train = training_model("g1_flat", physics_overrides(policy) + old)
+    train = training_model("g1_flat")
     stock = scene(policy, "stock")
 
     def pairs(m):
@@ -201,11 +202,17 @@ def test_gap_bench_changes_one_setting_at_a_time():
     assert integ.opt.timestep == train.opt.timestep != stock.opt.timestep
     assert integ.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
     assert integ.opt.iterations == stock.opt.iterations
-    fric = scene(policy, "joint_friction", old)
+    fric = scene(policy, "joint_friction")
     np.testing.assert_array_equal(fric.dof_frictionloss[dofs], train.dof_frictionloss[
         [train.joint(n).dofadr[0] for n in policy.joint_names]])
     assert np.any(stock.dof_frictionloss[dofs] != fric.dof_frictionloss[dofs])
     assert fric.opt.timestep == stock.opt.timestep
+    # the training model is the one the file records (then --train-set), not the defaults
+    recorded = {**get_task("g1_flat").config().physics.__dict__, "joint_frictionloss": 0.15}
+    newer = dataclasses.replace(policy, meta={**policy.meta, "physics": recorded})
+    np.testing.assert_allclose(scene(newer, "joint_friction").dof_frictionloss[dofs], 0.15)
+    np.testing.assert_allclose(scene(newer, "joint_friction", (
+        "env.physics.joint_frictionloss=0.05",)).dof_frictionloss[dofs], 0.05)
     own = scene(policy, "self_collision")
     robot = lambda m, g: m.geom_bodyid[g] != 0  # noqa: E731
     before, after = pairs(stock), pairs(own)

@@ -51,6 +51,31 @@ def command_grid(grid: dict[str, tuple[float, ...]] = DEFAULT_GRID) -> np.ndarra
                                            grid["ang_vel_z"])), np.float32)
 
 
+def trained_config(task: Any, meta: dict[str, Any], name: str) -> Any:
+    """Task ``name``'s default config with the terrain and the physics (timestep, joint
+    friction, colliding shapes) that a policy file's ``meta`` records it was trained with
+    (older files: no physics, the task's defaults); a policy evaluated on another task gets
+    that task's own. A record this version cannot read is a ConfigError naming it."""
+    from jaxloco import config as cfglib
+    from jaxloco.sim.robot import PhysicsConfig
+    from jaxloco.sim.terrain import TerrainConfig
+
+    config = task.config()
+    if meta.get("env") != name:
+        return config
+    saved = meta.get("terrain")
+    if saved and getattr(config, "terrain_enabled", False):
+        config = dataclasses.replace(config, terrain=cfglib.from_dict(TerrainConfig, saved))
+    physics = meta.get("physics")
+    if physics:
+        try:
+            config = dataclasses.replace(config, physics=cfglib.from_dict(
+                PhysicsConfig, physics, "physics"))
+        except (TypeError, ValueError) as err:
+            raise cfglib.ConfigError(f"the policy file's training physics: {err}") from None
+    return config
+
+
 def eval_env_config(env_config: Any, noise: bool = False) -> Any:
     """The env config with fixed commands and (by default) no observation noise."""
     commands = dataclasses.replace(env_config.commands, heading_command=False,

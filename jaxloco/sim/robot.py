@@ -171,7 +171,8 @@ def build_spec(robot: Robot, physics: PhysicsConfig = PhysicsConfig(), *, visual
     - visual meshes and mesh assets dropped (unless ``visual``, kept for rendering);
     - only the foot geoms (and the ``physics.colliders`` sets) collide, and only with the
       ground (``contype`` 0, ``conaffinity`` 1 on the robot; the ground the other way round),
-      with condim 3;
+      with condim 3; the ``physics.self_collisions`` sets add explicit contact pairs between
+      the robot's own shapes;
     - every actuator a torque motor whose control range is the robot's effort limits (the
       torques come from jaxloco's PD law; ``torque_motors``);
     - Euler integration, Newton solver with few iterations and Euler damping disabled, for
@@ -215,14 +216,15 @@ def build_spec(robot: Robot, physics: PhysicsConfig = PhysicsConfig(), *, visual
         raise ValueError(f"env.physics.self_collisions: robot {robot.name} has no sets "
                          f"{unknown} (it has {', '.join(sorted(robot.self_collisions)) or 'none'})")
     primitives = {g.name for g in spec.geoms if int(g.type) in _PRIMITIVES}
-    for key in physics.self_collisions:
-        for pair in robot.self_collisions[key]:
-            missing = [name for name in pair if name not in primitives]
-            if missing:
-                raise ValueError(f"robot {robot.name}: self-collision geoms {missing} are not "
-                                 "boxes, capsules or spheres of the model")
-            spec.add_pair(name=f"{pair[0]}__{pair[1]}", geomname1=pair[0], geomname2=pair[1],
-                          condim=3, friction=[1.0, 1.0, 0.005, 0.0001, 0.0001])
+    pairs = dict.fromkeys(pair for key in physics.self_collisions  # each once, in order
+                          for pair in robot.self_collisions[key])
+    for pair in pairs:
+        missing = [name for name in pair if name not in primitives]
+        if missing:
+            raise ValueError(f"robot {robot.name}: self-collision geoms {missing} are not "
+                             "boxes, capsules or spheres of the model")
+        spec.add_pair(name=f"{pair[0]}__{pair[1]}", geomname1=pair[0], geomname2=pair[1],
+                      condim=3, friction=[1.0, 1.0, 0.005, 0.0001, 0.0001])
     for i, body in enumerate(robot.foot_bodies):
         spec.body(body).add_site(name=robot.foot_site(i), pos=list(robot.foot_site_pos))
     torque_motors(spec, robot.joint_names, robot.effort_limit)
