@@ -95,29 +95,25 @@ def main(argv: list[str] | None = None) -> int:
         policy = NumpyPolicy.load(path)
         name = args.env or policy.meta["env"]
         task = get_task(name)
-        ev.trained_config(task, policy.meta, name)  # a record this version cannot read
+        # the task as the policy trained on it (its file's terrain and physics)
+        task_config = ev.trained_config(task, policy.meta, name)
     except (PolicyFileError, KeyError, ValueError) as err:
         print(f"error: {err.args[0] if isinstance(err, KeyError) else err}", file=sys.stderr)
         return 2
     if policy.meta["env"] != name:
         print(f"note: policy was trained on {policy.meta['env']}, evaluating on {name}")
     if getattr(task.env_class, "evaluation", "commands") == "episodes":
-        return _episodes(args, task, policy, path, name)
+        return _episodes(args, task, task_config, policy, path, name)
     if args.backend == "mujoco":
-        from jaxloco.evaluation.sim2sim import evaluate_native
-
+        from jaxloco.evaluation.sim2sim import evaluate_native, native_model
         from jaxloco.robots import get_robot
-
-        # the native scene is the policy's robot's: refuse another robot's task
-        if not _check_robot(policy, get_robot(task.config().robot), path, name):
-            return 2
-
-        from jaxloco.evaluation.sim2sim import native_model
         from jaxloco.sim import terrain as T
 
+        # the native scene is the policy's robot's: refuse another robot's task
+        if not _check_robot(policy, get_robot(task_config.robot), path, name):
+            return 2
         per = args.episodes or 1
         commands = _commands(args, task)
-        task_config = _task_config(task, policy, name)
         seconds = args.seconds or task_config.episode_length_s
         if args.scene == "stairs":
             return _stairs(args, policy, path, name, per, seconds)
@@ -138,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
                        {"episode_s": seconds, "noise": False, "levels": args.levels,
                         "terrain_types": args.terrain_types, "device": "cpu (native MuJoCo)"},
                        lambda: native_model(policy.meta["robot"], terrain))
-    env_config = ev.eval_env_config(_task_config(task, policy, name), noise=args.noise)
+    env_config = ev.eval_env_config(task_config, noise=args.noise)
     if args.seconds:
         env_config = dataclasses.replace(env_config, episode_length_s=args.seconds)
     env = task.make(env_config)
@@ -185,7 +181,7 @@ def _check_robot(policy, robot, path, name) -> bool:
     return True
 
 
-def _episodes(args, task, policy, path, name) -> int:
+def _episodes(args, task, task_config, policy, path, name) -> int:
     """A loco-manipulation task: episode outcomes (success, drops, falls, phases) at the
     curriculum's last stage, in MJX (or native MuJoCo with --backend mujoco)."""
     import dataclasses
@@ -201,8 +197,7 @@ def _episodes(args, task, policy, path, name) -> int:
     from jaxloco.tasks.manipulation import with_hierarchy_of
 
     # a hierarchical policy file runs with the walker it embeds
-    config = with_hierarchy_of(man.eval_config(_task_config(task, policy, name),
-                                               noise=args.noise), policy, path)
+    config = with_hierarchy_of(man.eval_config(task_config, noise=args.noise), policy, path)
     if args.seconds:
         config = dataclasses.replace(config, episode_length_s=args.seconds)
     env = task.make(config)
@@ -241,12 +236,6 @@ def _episodes(args, task, policy, path, name) -> int:
         labels = [f"episode {i}" for i in range(len(qpos))]
         print(f"video: {render(qpos, labels, args.video, scene(), policy.meta['ctrl_dt'], mocap=mocap)}")
     return 0
-
-
-def _task_config(task, policy, name):
-    from jaxloco.evaluation.evaluate import trained_config
-
-    return trained_config(task, policy.meta, name)
 
 
 def _commands(args, task):

@@ -121,11 +121,9 @@ def test_a_fall_at_step_k_ends_the_episode_there(tmp_path):
 
 
 def test_eval_uses_the_physics_the_policy_trained_with():
-    """eval.py builds the task with the physics its policy file records (the training
-    model), and the task's defaults for an older file without it or under another name."""
-    import types
-
-    import eval as eval_cli
+    """The config eval.py builds a task with (``trained_config``): the physics the policy
+    file records (the training model), the task's defaults for an older file without it or
+    under another name."""
     from jaxloco.tasks import get_task
 
     task = get_task("g1_flat")
@@ -133,11 +131,10 @@ def test_eval_uses_the_physics_the_policy_trained_with():
     trained = {**default.__dict__, "joint_frictionloss": 0.3,
                "self_collisions": ["wrists_hips"], "timestep": 0.004}
     assert default.joint_frictionloss != 0.3 and default.self_collisions != ("wrists_hips",)
-    policy = types.SimpleNamespace(meta={"env": "g1_flat", "physics": trained})
-    physics = eval_cli._task_config(task, policy, "g1_flat").physics
+    meta = {"env": "g1_flat", "physics": trained}
+    physics = ev.trained_config(task, meta, "g1_flat").physics
     assert (physics.joint_frictionloss, physics.self_collisions, physics.timestep) == (
         0.3, ("wrists_hips",), 0.004)
-    older = types.SimpleNamespace(meta={"env": "g1_flat"})
-    assert eval_cli._task_config(task, older, "g1_flat").physics == default
+    assert ev.trained_config(task, {"env": "g1_flat"}, "g1_flat").physics == default
     rough = get_task("g1_rough")   # a g1_flat file evaluated on g1_rough: g1_rough's physics
-    assert eval_cli._task_config(rough, policy, "g1_rough").physics == rough.config().physics
+    assert ev.trained_config(rough, meta, "g1_rough").physics == rough.config().physics
