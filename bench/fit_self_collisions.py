@@ -44,14 +44,15 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from jaxloco.robots import g1  # noqa: E402  (after the path: the script runs from anywhere)
+
 COMMANDS = ((1.0, 0.0, 0.0), (0.5, 0.0, 0.5), (1.0, 0.5, 0.0), (0.0, 0.0, 1.0),
             (0.5, -0.5, -0.5), (1.0, -0.5, 0.0))
 SIDES = ("left", "right")
 WRIST_BODIES = ("wrist_yaw_link", "wrist_pitch_link")
 HIP_BODIES = ("hip_roll_link", "hip_pitch_link")
-# The bodies the shapes sit on, by shape name (as in g1._SELF_ONLY).
-SHAPE_BODIES = {"wrist": "wrist_yaw_link", "hip_roll": "hip_roll_link",
-                "hip_motor": "hip_pitch_link"}
+# The bodies the shapes sit on, by shape name.
+SHAPE_BODIES = {name: shape[0] for name, shape in g1._SELF_ONLY.items()}
 NEAR = 0.03  # m: distances are fitted and scored within this of contact
 MESH_DISTMAX = 0.1  # m: mj_geomDistance's search bound (beyond it the value is this bound)
 
@@ -105,26 +106,40 @@ def collision_geoms(model, body: str) -> list[int]:
             if model.geom_bodyid[g] == bid and (model.geom_contype[g] or model.geom_conaffinity[g])]
 
 
+def wrist_hip_geoms(model, side: str) -> tuple[list[int], list[int]]:
+    """The stock model's collision meshes of one side's wrist and of its hip."""
+    wrist = [g for b in WRIST_BODIES for g in collision_geoms(model, f"{side}_{b}")]
+    hip = [g for b in HIP_BODIES for g in collision_geoms(model, f"{side}_{b}")]
+    if not wrist or not hip:
+        raise RuntimeError(f"the stock model has no {side} wrist or hip collision geoms")
+    return wrist, hip
+
+
+def mesh_distance(model, data, wrist: list[int], hip: list[int]) -> float:
+    """The smallest signed distance between the wrist and the hip meshes (``data``'s poses;
+    at most MESH_DISTMAX)."""
+    import mujoco
+
+    fromto = np.zeros(6)
+    return min(mujoco.mj_geomDistance(model, data, a, b, MESH_DISTMAX, fromto)
+               for a in wrist for b in hip)
+
+
 def measure(model, qpos: np.ndarray) -> Samples:
     """Mesh distances and body poses of every state, left side first then right."""
     import mujoco
 
     data = mujoco.MjData(model)
-    fromto = np.zeros(6)
     dist, side_of, state_of = [], [], []
     pos = {s: [] for s in SHAPE_BODIES}
     rot = {s: [] for s in SHAPE_BODIES}
     for side in SIDES:
-        wrist = [g for b in WRIST_BODIES for g in collision_geoms(model, f"{side}_{b}")]
-        hip = [g for b in HIP_BODIES for g in collision_geoms(model, f"{side}_{b}")]
-        if not wrist or not hip:
-            raise RuntimeError(f"the stock model has no {side} wrist or hip collision geoms")
+        wrist, hip = wrist_hip_geoms(model, side)
         body = {s: model.body(f"{side}_{b}").id for s, b in SHAPE_BODIES.items()}
         for i, q in enumerate(qpos):
             data.qpos[:] = q
             mujoco.mj_kinematics(model, data)
-            dist.append(min(mujoco.mj_geomDistance(model, data, a, b, MESH_DISTMAX, fromto)
-                            for a in wrist for b in hip))
+            dist.append(mesh_distance(model, data, wrist, hip))
             for s, bid in body.items():
                 pos[s].append(data.xpos[bid].copy())
                 rot[s].append(data.xmat[bid].reshape(3, 3).copy())
@@ -306,7 +321,6 @@ def main() -> int:
 
     from jaxloco.deployment.numpy_policy import NumpyPolicy
     from jaxloco.evaluation.sim2sim import native_model
-    from jaxloco.robots import g1
 
     if NumpyPolicy.load(args.policy).meta["robot"] != "g1":
         raise SystemExit(f"error: --policy {args.policy} is not a G1 policy")

@@ -160,14 +160,16 @@ def main() -> int:
     mjx = json.loads(args.mjx.read_text()) if args.mjx else None
     if mjx is not None and "per_command" not in mjx:
         raise SystemExit(f"error: --mjx {args.mjx} is not an eval.py report of a velocity task")
+    from jaxloco.deployment.numpy_policy import NumpyPolicy
+
+    meta = NumpyPolicy.load(args.policy).meta  # the workers load their own copy
     commands = DEFAULT_COMMANDS if not args.command else args.command
     if args.grid:
         import envs  # noqa: F401  (registers the task definitions)
-        from jaxloco.deployment.numpy_policy import NumpyPolicy
         from jaxloco.evaluation import evaluate as ev
         from jaxloco.tasks import get_task
 
-        task = get_task(NumpyPolicy.load(args.policy).meta["env"])
+        task = get_task(meta["env"])
         commands = ev.command_grid(ev.grid_for(task.config().commands)).tolist()
     commands = [tuple(float(x) for x in c) for c in commands]
     jobs = [(args.policy, v, commands, args.episodes, args.seconds, args.seed,
@@ -184,12 +186,9 @@ def main() -> int:
         o = row["overall"]
         print(json.dumps({"variant": row["variant"], **{k: round(v, 4) for k, v in o.items()
                                                         if isinstance(v, float)}}), flush=True)
-    from jaxloco.deployment.numpy_policy import NumpyPolicy
-
-    physics = NumpyPolicy.load(args.policy).meta.get("physics")
-    result = {"policy": args.policy, "train_physics": physics or "the task's defaults",
-              "train_set": args.train_set, "commands": commands,
-              "episodes": args.episodes,
+    result = {"policy": args.policy,
+              "train_physics": meta.get("physics") or "the task's defaults",
+              "train_set": args.train_set, "commands": commands, "episodes": args.episodes,
               "seed": args.seed, "device": "cpu (native MuJoCo)", "rows": rows}
     if args.out:
         args.out.write_text(json.dumps(result, indent=1))

@@ -92,6 +92,7 @@ def _wrist_hip(model, side: str, shoulder_roll: float | None = None
     """Standing in the default pose, one shoulder's roll set if given (left-side sign):
     the signed distances of that side's wrist-hip contacts from mj_forward, and the stock
     meshes' smallest wrist-hip distance in the same pose."""
+    from bench.fit_self_collisions import mesh_distance, wrist_hip_geoms
     from jaxloco.evaluation.sim2sim import native_model
 
     robot = get_robot("g1")
@@ -112,17 +113,7 @@ def _wrist_hip(model, side: str, shoulder_roll: float | None = None
     pairs = {frozenset((wrist, model.geom(f"{side}_{h}").id)) for h in ("hip_roll", "hip_motor")}
     dists = [float(c.dist) for c in data.contact[:data.ncon]
              if frozenset((int(c.geom1), int(c.geom2))) in pairs]
-
-    def meshes(*bodies: str) -> list[int]:
-        ids = {stock.body(f"{side}_{b}").id for b in bodies}
-        return [g for g in range(stock.ngeom)
-                if stock.geom_bodyid[g] in ids and stock.geom_contype[g]]
-
-    fromto = np.zeros(6)
-    mesh = min(mujoco.mj_geomDistance(stock, sdata, a, b, 0.1, fromto)
-               for a in meshes("wrist_yaw_link", "wrist_pitch_link")
-               for b in meshes("hip_roll_link", "hip_pitch_link"))
-    return dists, mesh
+    return dists, mesh_distance(stock, sdata, *wrist_hip_geoms(stock, side))
 
 
 @pytest.mark.parametrize("side", ["left", "right"])
