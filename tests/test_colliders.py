@@ -37,7 +37,31 @@ def test_h1_sets_are_menageries_shapes():
             assert model.geom_conaffinity[g.id] == 1 and model.geom_contype[g.id] == 0
 
 
-@pytest.mark.parametrize("robot_name, sets", [("h1", ("knees", "shins")), ("g1", ("shins",))])
+def test_h1_upper_shin_is_the_top_of_the_stock_shin_on_a_smaller_grid():
+    """The added upper-shin capsule lies along the stock shin capsule from its top end, with
+    its radius, and is short enough for a 4 x 4 cell height-field grid (6 x 6 for the shin):
+    MJX sizes the grid as ceil(2 * bounding radius / cell) + 1, cells of 0.1 m."""
+    robot = get_robot("h1")
+    model = rb.build_spec(robot, rb.PhysicsConfig(colliders=("upper_shins", "shins"))).compile()
+    for side in ("left", "right"):
+        upper, shin = model.geom(f"{side}_upper_shin"), model.geom(f"{side}_shin")
+        assert upper.bodyid == shin.bodyid and upper.type == shin.type
+        assert upper.size[0] == pytest.approx(shin.size[0])
+        for g in (upper, shin):  # both axes along the knee link's z
+            axis = np.zeros(9)
+            mujoco.mju_quat2Mat(axis, g.quat)
+            assert abs(axis[8]) == pytest.approx(1.0)
+        top = lambda g: g.pos + (0, 0, g.size[1])  # noqa: E731
+        np.testing.assert_allclose(top(upper), top(shin), atol=1e-9)
+        assert upper.size[1] < shin.size[1]
+        grid = [int(np.ceil(2 * model.geom_rbound[g.id] / 0.1)) + 1 for g in (upper, shin)]
+        assert grid == [4, 6]
+    assert model.body_mass.sum() == pytest.approx(
+        rb.build_spec(robot).compile().body_mass.sum())  # the added shape has no mass
+
+
+@pytest.mark.parametrize("robot_name, sets", [("h1", ("knees", "shins")), ("h1", ("upper_shins",)),
+                                              ("g1", ("shins",))])
 def test_a_kneeling_robot_touches_the_ground_only_with_switched_on_sets(robot_name, sets):
     """Pitched forward 80 deg and lowered until the legs lie on the floor: the shin shapes
     touch the ground when their set is on, and nothing but the feet when all are off."""

@@ -228,3 +228,28 @@ def test_gap_bench_changes_one_setting_at_a_time():
     run = lambda m: evaluate_native(policy, np.array([[0.5, 0.0, 0.0]]), 1,  # noqa: E731
                                     episode_s=0.5, model=m)["overall"]["fall_rate"]
     assert run(heavy) == 1.0 and run(stock) == 0.0
+
+
+def test_stairs_collider_bench_switches_only_the_named_shapes():
+    """bench/stairs_colliders.py's scenes: "all" is the stock stairs scene; otherwise the
+    robot's feet and the named sets are its only shapes that collide, with the floor and the
+    stairs and not with each other; an unknown set is refused."""
+    from bench.stairs_colliders import scene
+    from jaxloco.evaluation.sim2sim import stairs_model
+    from jaxloco.robots import get_robot
+
+    robot = get_robot("h1")
+    stock = stairs_model("h1", 0.2)
+    np.testing.assert_array_equal(scene(robot, 0.2, "all").geom_conaffinity,
+                                  stock.geom_conaffinity)
+    feet = {n for names in robot.foot_geoms for n in names}
+    for sets, extra in (("none", set()), ("knees,upper_shins", {
+            "left_knee", "right_knee", "left_upper_shin", "right_upper_shin"})):
+        m = scene(robot, 0.2, sets)
+        mine = [g for g in range(m.ngeom) if m.geom_bodyid[g] != 0]
+        on = {m.geom(g).name for g in mine if m.geom_conaffinity[g]}
+        assert on == feet | extra and not any(m.geom_contype[g] for g in mine)
+        world = [g for g in range(m.ngeom) if m.geom_bodyid[g] == 0]
+        assert all(m.geom_contype[g] for g in world)  # floor and steps still collide
+    with pytest.raises(SystemExit, match="no collider sets \\['elbows'\\]"):
+        scene(robot, 0.2, "elbows")

@@ -259,10 +259,12 @@ def evaluate_native(policy: NumpyPolicy, commands: np.ndarray, episodes_per_comm
 
 
 def stairs_model(robot: str, step_height: float, steps: int = 8, tread: float = 0.3,
-                 width: float = 3.0, start: float = 1.0, landing: float = 3.0) -> mujoco.MjModel:
-    """The robot's stock scene with a straight staircase of real boxes along +x: ``steps``
-    risers of ``step_height`` and ``tread`` m treads from x = ``start``, then a landing."""
-    spec = stock_spec(robot)
+                 width: float = 3.0, start: float = 1.0, landing: float = 3.0,
+                 spec: mujoco.MjSpec | None = None) -> mujoco.MjModel:
+    """The robot's stock scene (or ``spec``, an edited one) with a straight staircase of real
+    boxes along +x: ``steps`` risers of ``step_height`` and ``tread`` m treads from
+    x = ``start``, then a landing."""
+    spec = stock_spec(robot) if spec is None else spec
     end = start + steps * tread + landing
     for i in range(steps):
         x0, top = start + i * tread, (i + 1) * step_height
@@ -275,13 +277,15 @@ def stairs_model(robot: str, step_height: float, steps: int = 8, tread: float = 
 def evaluate_stairs(policy: NumpyPolicy, step_height: float, commands: np.ndarray,
                     episodes_per_command: int = 10, episode_s: float = 20.0, seed: int = 0,
                     yaw: float = 0.3, steps: int = 8, tread: float = 0.3,
-                    record: int = 0) -> dict:
+                    record: int = 0, model: mujoco.MjModel | None = None) -> dict:
     """Climb ``stairs_model``'s staircase: each episode starts 1 m before the first riser,
     facing the stairs within U(-yaw, yaw) rad, under a fixed command. Success: the base
     reaches the top landing (0.2 m past the last riser) without a fall; the report gives
     success, falls and the mean height climbed (the highest ground under the base) per
-    command."""
-    sim = NativeRobot(policy, stairs_model(policy.meta["robot"], step_height, steps, tread))
+    command. model: a ``stairs_model`` of an edited scene to run in instead."""
+    if model is None:
+        model = stairs_model(policy.meta["robot"], step_height, steps, tread)
+    sim = NativeRobot(policy, model)
     term = policy.meta["termination"]
     rng = np.random.default_rng(seed)
     top_x = 1.0 + steps * tread + 0.2

@@ -60,8 +60,17 @@ _LEG_SHAPES = {  # (body suffix, geom type, how many) -> names per side
     "shins": ("knee_link", mujoco.mjtGeom.mjGEOM_CAPSULE, ("shin",)),
     "thighs": ("hip_pitch_link", mujoco.mjtGeom.mjGEOM_CAPSULE, ("thigh1", "thigh2")),
 }
+# Added (not in the stock model): the stock shin capsule's upper 0.24 m, where the stair
+# edges hit. policies/h1_rough.npz on native box stairs of 0.20 and 0.23 m (stock model,
+# every shape) touches them with its knee links within 0.25 m of the knee axis in about 90%
+# of such contacts, and with the knees and these shapes on (the feet aside) it fails the
+# 0.23 m stairs as with every shape (bench/stairs_colliders.py). MJX collides a shape with a
+# height field through a grid of cells sized by its bounding radius: 4 x 4 cells of 0.1 m
+# for this one (0.145 m) against 6 x 6 for the whole shin (0.225 m).
+_UPPER_SHIN = (0.025, (0.02, 0.0, 0.0, 0.02, 0.0, -0.24))  # radius, capsule from-to
 COLLIDERS = {key: tuple(f"{side}_{n}" for side in ("left", "right") for n in names)
              for key, (_, _, names) in _LEG_SHAPES.items()}
+COLLIDERS["upper_shins"] = ("left_upper_shin", "right_upper_shin")
 
 
 def _name_collision_shapes(spec: mujoco.MjSpec) -> None:
@@ -70,6 +79,10 @@ def _name_collision_shapes(spec: mujoco.MjSpec) -> None:
     for side in ("left", "right"):
         for suffix, kind, names in _LEG_SHAPES.values():
             name_geoms(spec, f"{side}_{suffix}", kind, tuple(f"{side}_{n}" for n in names))
+        radius, fromto = _UPPER_SHIN
+        spec.body(f"{side}_knee_link").add_geom(
+            name=f"{side}_upper_shin", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[radius, 0, 0],
+            fromto=list(fromto), group=3, density=0.0, contype=0, conaffinity=0)
 
 
 ROBOT = Robot(

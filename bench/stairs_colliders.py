@@ -1,0 +1,91 @@
+"""Which leg shapes matter on stairs: a policy climbs native box stairs (stock model, CPU) with
+every collision shape of the stock robot, and again with only the feet and chosen collider
+sets colliding (with the floor and the stairs, as in the MJX training model), one choice per
+row; JSON out.
+
+    python bench/stairs_colliders.py --policy policies/h1_rough.npz --step-height 0.23 \\
+        --sets all none knees,upper_shins knees,shins --episodes 10
+
+A set that makes the policy fail where the stock model does, and pass where feet only pass,
+holds the contacts that decide the climb: it is a candidate for env.physics.colliders.
+"all" is the stock model unchanged (every shape, self-collisions included); "none" is the
+feet only; other entries name the robot's ``Robot.colliders`` sets (shapes jaxloco adds, such
+as H1's upper_shins, are added to the stock model for this).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def scene(robot, step_height: float, sets: str):
+    """The stairs scene with the stock robot, only the feet and ``sets`` colliding (unless
+    ``sets`` is "all")."""
+    from jaxloco.evaluation.sim2sim import stairs_model, stock_spec
+
+    spec = stock_spec(robot.name)
+    if sets != "all":
+        robot.prepare(spec)  # names the stock shapes and adds jaxloco's own
+        chosen = [] if sets == "none" else sets.split(",")
+        unknown = sorted(set(chosen) - set(robot.colliders))
+        if unknown:
+            raise SystemExit(f"robot {robot.name} has no collider sets {unknown} "
+                             f"(it has {', '.join(sorted(robot.colliders))})")
+        on = {n for names in robot.foot_geoms for n in names}
+        on |= {n for key in chosen for n in robot.colliders[key]}
+        for geom in spec.geoms:
+            if geom.parent.name == "world":  # the floor (the stairs come later)
+                continue
+            geom.contype, geom.conaffinity = (0, 1) if geom.name in on else (0, 0)
+        found = {g.name for g in spec.geoms} & on
+        if found != on:
+            raise SystemExit(f"geoms {sorted(on - found)} are not in the stock model")
+    return stairs_model(robot.name, step_height, spec=spec)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--policy", type=Path, default=Path("policies/h1_rough.npz"))
+    parser.add_argument("--step-height", type=float, default=0.23)
+    parser.add_argument("--sets", nargs="+", default=["all", "none", "knees,upper_shins"])
+    parser.add_argument("--speeds", type=float, nargs="+", default=[0.5, 0.8],
+                        help="forward commands, m/s")
+    parser.add_argument("--episodes", type=int, default=10, help="per speed")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path)
+    args = parser.parse_args()
+
+    import numpy as np
+
+    from jaxloco.deployment.numpy_policy import NumpyPolicy
+    from jaxloco.evaluation.sim2sim import evaluate_stairs
+    from jaxloco.robots import get_robot
+
+    policy = NumpyPolicy.load(args.policy)
+    robot = get_robot(policy.meta["robot"])
+    commands = np.array([[v, 0.0, 0.0] for v in args.speeds])
+    rows = []
+    for sets in args.sets:
+        model = scene(robot, args.step_height, sets)
+        start = time.perf_counter()
+        report = evaluate_stairs(policy, args.step_height, commands, args.episodes,
+                                 seed=args.seed, model=model)
+        row = {"sets": sets, "step_height": args.step_height, "seconds": round(
+            time.perf_counter() - start, 1), "per_command": report["per_command"]}
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps({"policy": str(args.policy), "rows": rows}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
