@@ -8,6 +8,10 @@ A loco-manipulation task (g1_carry_box, g1_push_cart, g1_open_door) is evaluated
 outcomes instead: success, time to success, each of the task's failures and the phase
 reached, overall and per bin of its object (box or cart mass, door damping); a hierarchical
 policy file runs with the walking policy it embeds.
+
+Trailing ``env.KEY=VALUE`` overrides change the MJX env the policy is evaluated in, after the
+policy file's terrain and physics, as train.py's do (e.g. ``env.randomization_enabled=true
+env.physics.joint_frictionloss=0.1``: how a walker copes with another task's randomisation).
 """
 
 from __future__ import annotations
@@ -53,7 +57,14 @@ def main(argv: list[str] | None = None) -> int:
                         "straight staircase of boxes (--step-height)")
     parser.add_argument("--step-height", type=float, default=0.2,
                         help="riser height of --scene stairs, m (8 risers, 0.3 m treads)")
+    parser.add_argument("overrides", nargs="*", metavar="env.KEY=VALUE",
+                        help="change the MJX env (after the policy file's terrain and physics)")
     args = parser.parse_args(argv)
+    bad = [o for o in args.overrides if not o.startswith("env.")]
+    if bad:
+        parser.error(f"override {bad[0]!r}: only env.KEY=VALUE overrides apply to an evaluation")
+    if args.overrides and args.backend == "mujoco":
+        parser.error("env overrides change the MJX env; --backend mujoco runs the stock model")
     if args.scene == "stairs" and args.backend != "mujoco":
         parser.error("--scene stairs needs --backend mujoco")
     if not 0.0 < args.step_height <= 0.5:
@@ -97,6 +108,12 @@ def main(argv: list[str] | None = None) -> int:
         task = get_task(name)
         # the task as the policy trained on it (its file's terrain and physics)
         task_config = ev.trained_config(task, policy.meta, name)
+        if args.overrides:  # set on the whole experiment config: errors name env.KEY
+            from jaxloco import config as cfglib
+            from jaxloco.running.experiment import default_config
+
+            root = dataclasses.replace(default_config(name), env=task_config)
+            task_config = cfglib.override(root, args.overrides).env
     except (PolicyFileError, KeyError, ValueError) as err:
         print(f"error: {err.args[0] if isinstance(err, KeyError) else err}", file=sys.stderr)
         return 2
@@ -225,7 +242,8 @@ def _episodes(args, task, task_config, policy, path, name) -> int:
     qpos, mocap = report.pop("qpos", None), report.pop("mocap", None)
     report.update(policy=str(path), env=name, backend=args.backend,
                   settings={"episodes": episodes, "episode_s": config.episode_length_s,
-                            "noise": args.noise, "seed": args.seed, "device": device})
+                            "noise": args.noise, "seed": args.seed, "device": device,
+                            "overrides": args.overrides})
     print(man.format_table(report))
     if args.json:
         args.json.write_text(json.dumps(report, indent=2))
@@ -289,7 +307,7 @@ def _finish(report, commands, args, ctrl_dt, path, name, backend, settings, scen
 
     qpos = report.pop("qpos", None)
     report["policy"], report["env"], report["backend"] = str(path), name, backend
-    report["settings"] = {**settings, "seed": args.seed}
+    report["settings"] = {**settings, "seed": args.seed, "overrides": args.overrides}
     print(ev.format_table(report))
     if args.json:
         args.json.write_text(json.dumps(report, indent=2))

@@ -391,10 +391,14 @@ def test_run_dir_is_refused_before_the_env_is_built(tmp_path, monkeypatch):
     (["--episodes", "0"], "--episodes 0: needs at least 1"),
     (["--seconds", "-3"], "needs a positive episode length"),
     (["--env", "g1_flat", "--backend", "mujoco"], "drives robot 'h1', g1_flat simulates 'g1'"),
+    (["ppo.learning_rate=1"], "override 'ppo.learning_rate=1': only env.KEY=VALUE"),
+    (["env.noise.enabled=true", "--backend", "mujoco"], "--backend mujoco runs the stock model"),
+    (["env.randomization.massive=1"], "unknown config field 'env.randomization.massive'"),
 ])
 def test_eval_refuses_bad_input_in_one_line(args, expected, capsys):
-    """eval.py: a bad episode count or length, and a native run of one robot's policy on
-    another robot's task (the native scene would be the policy's robot), are refused."""
+    """eval.py: a bad episode count or length, a native run of one robot's policy on another
+    robot's task (the native scene would be the policy's robot), and overrides that are not
+    of the env, are for the native run, or name no field, are refused."""
     import eval as eval_cli
 
     try:
@@ -404,3 +408,29 @@ def test_eval_refuses_bad_input_in_one_line(args, expected, capsys):
     assert code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert expected in err[-1] and "error: " in err[-1], err
+
+
+def test_eval_overrides_reach_the_evaluated_env(monkeypatch):
+    """eval.py env.KEY=VALUE: the MJX env it evaluates in has the overridden values (here
+    another task's randomisation), on top of the policy file's physics."""
+    import eval as eval_cli
+    from jaxloco.evaluation import evaluate as ev
+    from jaxloco.tasks import get_task
+
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    def capture(env, *args, **kwargs):
+        seen["config"] = env.config
+        raise Stop
+
+    monkeypatch.setattr(ev, "evaluate", capture)
+    with pytest.raises(Stop):
+        eval_cli.main(["--policy", str(REPO / "policies" / "h1_flat.npz"),
+                       "env.randomization_enabled=true", "env.physics.joint_frictionloss=0.1"])
+    config = seen["config"]
+    assert config.randomization_enabled and config.physics.joint_frictionloss == 0.1
+    default = ev.trained_config(get_task("h1_flat"), {}, "h1_flat")
+    assert not default.randomization_enabled and default.physics.joint_frictionloss != 0.1

@@ -14,6 +14,9 @@ def summarize(acc: dict[str, Any], commands: np.ndarray, per: int, dt: float,
 
     tiles: per episode its terrain "level" (int) and "type" (name), when on terrain; adds
     per-type and per-level episodes, success (did not fall) and distance.
+
+    distance_m (column "disp m") is the net horizontal displacement from the episode's start
+    to its end, not the path length: under a turning command it is shorter than the path.
     """
     steps = np.maximum(acc["steps"], 1)
 
@@ -49,7 +52,7 @@ def summarize(acc: dict[str, Any], commands: np.ndarray, per: int, dt: float,
 
 def format_table(report: dict[str, Any]) -> str:
     head = (f"{'v_x':>5} {'v_y':>5} {'w_z':>5} | {'lin err':>7} {'yaw err':>7} {'falls':>6} "
-            f"{'len s':>6} {'dist m':>7}")
+            f"{'len s':>6} {'disp m':>7}")
     lines = [head, "-" * len(head)]
     for r in report["per_command"] + [dict(report["overall"], command=None)]:
         c = r["command"]
@@ -57,7 +60,7 @@ def format_table(report: dict[str, Any]) -> str:
         lines.append(f"{label} | {r['lin_vel_error']:7.3f} {r['ang_vel_error']:7.3f} "
                      f"{r['fall_rate']:6.1%} {r['episode_length_s']:6.1f} {r['distance_m']:7.2f}")
     if "per_terrain_type" in report:
-        lines += ["", f"{'terrain':>24} | {'episodes':>8} {'success':>8} {'dist m':>7}"]
+        lines += ["", f"{'terrain':>24} | {'episodes':>8} {'success':>8} {'disp m':>7}"]
         rows = [(name.replace("_", " "), r) for name, r in report["per_terrain_type"].items()]
         rows += [(f"level {r['level']}", r) for r in report["per_level"]]
         for label, r in rows:
