@@ -68,13 +68,18 @@ def training_model(env_name: str, physics: str = "", overrides: tuple[str, ...] 
 def scene(policy, variant: str, train_overrides: tuple[str, ...] = ()):
     """The stock scene with ``variant``'s settings taken from the policy's training model
     (its file's physics, then ``train_overrides``, e.g. for a file without them)."""
+    from jaxloco.evaluation.sim2sim import native_model
+
+    return with_training(native_model(policy.meta["robot"]), policy, parts_of(variant),
+                         train_overrides)
+
+
+def with_training(model, policy, parts: tuple[str, ...], train_overrides: tuple[str, ...] = ()):
+    """``model`` (a native scene with the policy's robot) with the settings ``parts`` set to
+    the policy's training model's, in place; returned."""
     import mujoco
     import numpy as np
 
-    from jaxloco.evaluation.sim2sim import native_model
-
-    model = native_model(policy.meta["robot"])
-    parts = parts_of(variant)
     if not parts:
         return model
     train = training_model(policy.meta["env"], json.dumps(policy.meta.get("physics") or {}),

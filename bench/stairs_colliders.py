@@ -8,7 +8,8 @@ row; JSON out.
 
 A set that makes the policy fail where the stock model does, and pass where feet only pass,
 holds the contacts that decide the climb: it is a candidate for env.physics.colliders.
-"all" is the stock model unchanged (every shape, self-collisions included); "none" is the
+--train-parts integrator+solver+joint_friction also sets those settings of the scene to the
+policy's training model's (as bench/sim2sim_gap.py's variants do). "all" is the stock model unchanged (every shape, self-collisions included); "none" is the
 feet only; other entries name the robot's ``Robot.colliders`` sets (shapes jaxloco adds, such
 as H1's upper_shins, are added to the stock model for this).
 """
@@ -59,25 +60,31 @@ def main() -> int:
                         help="forward commands, m/s")
     parser.add_argument("--episodes", type=int, default=10, help="per speed")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--train-parts", default="stock",
+                        help="bench/sim2sim_gap.py variant: settings taken from the training "
+                        "model (e.g. integrator+solver+joint_friction; default: none)")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
 
     import numpy as np
 
+    from bench.sim2sim_gap import parts_of, with_training
     from jaxloco.deployment.numpy_policy import NumpyPolicy
     from jaxloco.evaluation.sim2sim import evaluate_stairs
     from jaxloco.robots import get_robot
 
+    parts = parts_of(args.train_parts)
     policy = NumpyPolicy.load(args.policy)
     robot = get_robot(policy.meta["robot"])
     commands = np.array([[v, 0.0, 0.0] for v in args.speeds])
     rows = []
     for sets in args.sets:
-        model = scene(robot, args.step_height, sets)
+        model = with_training(scene(robot, args.step_height, sets), policy, parts)
         start = time.perf_counter()
         report = evaluate_stairs(policy, args.step_height, commands, args.episodes,
                                  seed=args.seed, model=model)
-        row = {"sets": sets, "step_height": args.step_height, "seconds": round(
+        row = {"sets": sets, "train_parts": args.train_parts, "step_height": args.step_height,
+               "seconds": round(
             time.perf_counter() - start, 1), "per_command": report["per_command"]}
         rows.append(row)
         print(json.dumps(row), flush=True)
