@@ -3,14 +3,16 @@
     python eval.py --env h1_flat --policy policies/h1_flat.npz [--episodes 64] [--json out.json]
 
 --policy takes a policy.npz or a run directory (its policy.npz). Prints a table per command
-and writes JSON with tracking errors, fall rate, episode length, distance and reward sums.
+and writes JSON with tracking errors, fall rate, episode length, net displacement and reward
+sums.
 A loco-manipulation task (g1_carry_box, g1_push_cart, g1_open_door) is evaluated by episode
 outcomes instead: success, time to success, each of the task's failures and the phase
 reached, overall and per bin of its object (box or cart mass, door damping); a hierarchical
 policy file runs with the walking policy it embeds.
 
-Trailing ``env.KEY=VALUE`` overrides change the MJX env the policy is evaluated in, after the
-policy file's terrain and physics, as train.py's do (e.g. ``env.randomization_enabled=true
+Trailing ``env.KEY=VALUE`` overrides change the MJX env the policy is evaluated in, last
+(after the policy file's terrain and physics and what the evaluation fixes, such as noise
+off), as train.py's do (e.g. ``env.randomization_enabled=true
 env.physics.joint_frictionloss=0.1``: how a walker copes with another task's randomisation).
 """
 
@@ -108,12 +110,6 @@ def main(argv: list[str] | None = None) -> int:
         task = get_task(name)
         # the task as the policy trained on it (its file's terrain and physics)
         task_config = ev.trained_config(task, policy.meta, name)
-        if args.overrides:  # set on the whole experiment config: errors name env.KEY
-            from jaxloco import config as cfglib
-            from jaxloco.running.experiment import default_config
-
-            root = dataclasses.replace(default_config(name), env=task_config)
-            task_config = cfglib.override(root, args.overrides).env
     except (PolicyFileError, KeyError, ValueError) as err:
         print(f"error: {err.args[0] if isinstance(err, KeyError) else err}", file=sys.stderr)
         return 2
@@ -154,9 +150,10 @@ def main(argv: list[str] | None = None) -> int:
     env_config = ev.eval_env_config(task_config, noise=args.noise)
     if args.seconds:
         env_config = dataclasses.replace(env_config, episode_length_s=args.seconds)
-    env = task.make(env_config)
-    if not _check_policy(policy, env, path, name):
+    env = _make(task, env_config, args.overrides, name)
+    if env is None or not _check_policy(policy, env, path, name):
         return 2
+    env_config = env.config
     gpu = jax.default_backend() == "gpu"
     per = args.episodes or (64 if gpu else 2)
     commands = _commands(args, task)
@@ -175,8 +172,28 @@ def main(argv: list[str] | None = None) -> int:
                     "device": jax.devices()[0].device_kind}, lambda: _scene(env))
 
 
+def _make(task, config, overrides, name):
+    """The env of ``config`` with the command line's env overrides applied last (so that they
+    win over what the evaluation sets itself, such as noise off), or None after one error
+    line for an override or a config the env cannot be built from."""
+    import dataclasses
+
+    from jaxloco import config as cfglib
+    from jaxloco.running.experiment import default_config
+
+    try:
+        if overrides:  # set on the whole experiment config: errors name env.KEY
+            root = dataclasses.replace(default_config(name), env=config)
+            config = cfglib.override(root, overrides).env
+        return task.make(config)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return None
+
+
 def _check_policy(policy, env, path, name) -> bool:
-    """The policy fits the env (observation size, robot and joint order); else an error."""
+    """The policy fits the env (observation size, robot and joint order, control period);
+    else an error."""
     if env.observation_size["state"][0] != policy.weights[0][0].shape[0]:
         print(f"error: {path} expects {policy.weights[0][0].shape[0]} observations, {name} "
               f"gives {env.observation_size['state'][0]}", file=sys.stderr)
@@ -184,6 +201,10 @@ def _check_policy(policy, env, path, name) -> bool:
     if env.action_size != policy.weights[-1][0].shape[1]:
         print(f"error: {path} outputs {policy.weights[-1][0].shape[1]} actions, {name} takes "
               f"{env.action_size}", file=sys.stderr)
+        return False
+    if abs(env.dt - policy.meta["ctrl_dt"]) > 1e-9:
+        print(f"error: {path} was trained at a control period of {policy.meta['ctrl_dt']} s, "
+              f"{name} steps at {env.dt} s", file=sys.stderr)
         return False
     return _check_robot(policy, env.robot, path, name)
 
@@ -217,9 +238,10 @@ def _episodes(args, task, task_config, policy, path, name) -> int:
     config = with_hierarchy_of(man.eval_config(task_config, noise=args.noise), policy, path)
     if args.seconds:
         config = dataclasses.replace(config, episode_length_s=args.seconds)
-    env = task.make(config)
-    if not _check_policy(policy, env, path, name):
+    env = _make(task, config, args.overrides, name)
+    if env is None or not _check_policy(policy, env, path, name):
         return 2
+    config = env.config
     if args.backend == "mujoco":
         from jaxloco.evaluation.native_episodes import evaluate_native_episodes
 

@@ -38,12 +38,13 @@ VARIANTS = ("stock", *PARTS, "integrator+joint_friction+self_collision", "all")
 DEFAULT_COMMANDS = ((1.0, 0.5, 0.0), (1.0, 0.0, 0.0), (0.5, -0.5, 0.5), (0.0, 0.0, 0.0))
 
 
-def parts_of(variant: str) -> tuple[str, ...]:
-    """The settings a variant takes from the training model; SystemExit on an unknown one."""
+def parts_of(variant: str, flag: str = "--variants") -> tuple[str, ...]:
+    """The settings a variant takes from the training model; SystemExit on an unknown one
+    (naming the command-line ``flag`` it came from)."""
     parts = {"stock": (), "all": PARTS}.get(variant, tuple(variant.split("+")))
     bad = [p for p in parts if p not in PARTS]
     if bad:
-        raise SystemExit(f"error: --variants {variant}: unknown {bad}; the parts are "
+        raise SystemExit(f"error: {flag} {variant}: unknown {bad}; the parts are "
                          f"{', '.join(PARTS)} (joined by '+'), or stock, all")
     return parts
 

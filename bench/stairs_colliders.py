@@ -1,7 +1,7 @@
-"""Which leg shapes matter on stairs: a policy climbs native box stairs (stock model, CPU) with
-every collision shape of the stock robot, and again with only the feet and chosen collider
-sets colliding (with the floor and the stairs, as in the MJX training model), one choice per
-row; JSON out.
+"""Which leg shapes matter on stairs: a policy climbs native box stairs (stock model, CPU)
+with every collision shape of the stock robot, and again with only the feet and chosen
+collider sets colliding (with the floor and the stairs, as in the MJX training model), one
+choice per row; JSON out.
 
     python bench/stairs_colliders.py --policy policies/h1_rough.npz --step-height 0.23 \\
         --sets all none knees,upper_shins knees,shins --episodes 10
@@ -9,9 +9,10 @@ row; JSON out.
 A set that makes the policy fail where the stock model does, and pass where feet only pass,
 holds the contacts that decide the climb: it is a candidate for env.physics.colliders.
 --train-parts integrator+solver+joint_friction also sets those settings of the scene to the
-policy's training model's (as bench/sim2sim_gap.py's variants do). "all" is the stock model unchanged (every shape, self-collisions included); "none" is the
-feet only; other entries name the robot's ``Robot.colliders`` sets (shapes jaxloco adds, such
-as H1's upper_shins, are added to the stock model for this).
+policy's training model's (as bench/sim2sim_gap.py's variants do). "all" is the stock model
+unchanged (every shape, self-collisions included); "none" is the feet only; other entries name
+the robot's ``Robot.colliders`` sets (shapes jaxloco adds, such as H1's upper_shins, are added
+to the stock model for this).
 """
 
 from __future__ import annotations
@@ -32,22 +33,29 @@ def scene(robot, step_height: float, sets: str):
 
     spec = stock_spec(robot.name)
     if sets != "all":
-        robot.prepare(spec)  # names the stock shapes and adds jaxloco's own
-        chosen = [] if sets == "none" else sets.split(",")
-        unknown = sorted(set(chosen) - set(robot.colliders))
-        if unknown:
-            raise SystemExit(f"robot {robot.name} has no collider sets {unknown} "
-                             f"(it has {', '.join(sorted(robot.colliders))})")
-        on = {n for names in robot.foot_geoms for n in names}
-        on |= {n for key in chosen for n in robot.colliders[key]}
+        on = chosen_geoms(robot, sets)
+        if robot.prepare is not None:
+            robot.prepare(spec)  # names the stock shapes and adds jaxloco's own
         for geom in spec.geoms:
             if geom.parent.name == "world":  # the floor (the stairs come later)
                 continue
             geom.contype, geom.conaffinity = (0, 1) if geom.name in on else (0, 0)
         found = {g.name for g in spec.geoms} & on
         if found != on:
-            raise SystemExit(f"geoms {sorted(on - found)} are not in the stock model")
+            raise SystemExit(f"error: geoms {sorted(on - found)} are not in the stock model")
     return stairs_model(robot.name, step_height, spec=spec)
+
+
+def chosen_geoms(robot, sets: str) -> set[str]:
+    """The feet and the named sets' geoms ("none": the feet only); SystemExit on a set the
+    robot has not."""
+    from jaxloco.sim.robot import collider_geoms
+
+    try:
+        legs = collider_geoms(robot, () if sets == "none" else tuple(sets.split(",")))
+    except ValueError as err:
+        raise SystemExit(f"error: --sets {sets}: {err}") from None
+    return {n for names in robot.foot_geoms for n in names} | legs
 
 
 def main() -> int:
@@ -61,8 +69,8 @@ def main() -> int:
     parser.add_argument("--episodes", type=int, default=10, help="per speed")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--train-parts", default="stock",
-                        help="bench/sim2sim_gap.py variant: settings taken from the training "
-                        "model (e.g. integrator+solver+joint_friction; default: none)")
+                        help="settings taken from the training model, as a bench/sim2sim_gap.py "
+                        "variant (e.g. integrator+solver+joint_friction; default stock: none)")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
 
@@ -73,9 +81,12 @@ def main() -> int:
     from jaxloco.evaluation.sim2sim import evaluate_stairs
     from jaxloco.robots import get_robot
 
-    parts = parts_of(args.train_parts)
+    parts = parts_of(args.train_parts, "--train-parts")
     policy = NumpyPolicy.load(args.policy)
     robot = get_robot(policy.meta["robot"])
+    for sets in args.sets:  # every choice is checked before the first runs
+        if sets != "all":
+            chosen_geoms(robot, sets)
     commands = np.array([[v, 0.0, 0.0] for v in args.speeds])
     rows = []
     for sets in args.sets:
@@ -83,9 +94,9 @@ def main() -> int:
         start = time.perf_counter()
         report = evaluate_stairs(policy, args.step_height, commands, args.episodes,
                                  seed=args.seed, model=model)
+        seconds = round(time.perf_counter() - start, 1)
         row = {"sets": sets, "train_parts": args.train_parts, "step_height": args.step_height,
-               "seconds": round(
-            time.perf_counter() - start, 1), "per_command": report["per_command"]}
+               "seconds": seconds, "per_command": report["per_command"]}
         rows.append(row)
         print(json.dumps(row), flush=True)
     if args.out:

@@ -7,6 +7,7 @@ import pytest
 
 from jaxloco.robots import get_robot
 from jaxloco.sim import robot as rb
+from jaxloco.sim.terrain import TerrainConfig
 
 
 def _ground_contacts(robot, colliders, base_z, pitch=0.0):
@@ -40,7 +41,8 @@ def test_h1_sets_are_menageries_shapes():
 def test_h1_upper_shin_is_the_top_of_the_stock_shin_on_a_smaller_grid():
     """The added upper-shin capsule lies along the stock shin capsule from its top end, with
     its radius, and is short enough for a 4 x 4 cell height-field grid (6 x 6 for the shin):
-    MJX sizes the grid as ceil(2 * bounding radius / cell) + 1, cells of 0.1 m."""
+    MJX sizes the grid as ceil(2 * bounding radius / cell) + 1 (collision_driver); it leaves
+    every body's mass and inertia as in the stock model."""
     robot = get_robot("h1")
     model = rb.build_spec(robot, rb.PhysicsConfig(colliders=("upper_shins", "shins"))).compile()
     for side in ("left", "right"):
@@ -54,10 +56,15 @@ def test_h1_upper_shin_is_the_top_of_the_stock_shin_on_a_smaller_grid():
         top = lambda g: g.pos + (0, 0, g.size[1])  # noqa: E731
         np.testing.assert_allclose(top(upper), top(shin), atol=1e-9)
         assert upper.size[1] < shin.size[1]
-        grid = [int(np.ceil(2 * model.geom_rbound[g.id] / 0.1)) + 1 for g in (upper, shin)]
+        cell = TerrainConfig().horizontal_scale
+        grid = [int(np.ceil(2 * model.geom_rbound[g.id] / cell)) + 1 for g in (upper, shin)]
         assert grid == [4, 6]
-    assert model.body_mass.sum() == pytest.approx(
-        rb.build_spec(robot).compile().body_mass.sum())  # the added shape has no mass
+    stock = mujoco.MjModel.from_xml_path(str(robot.model_xml()))  # the added shape is massless
+    for b in range(1, stock.nbody):
+        mine = model.body(stock.body(b).name)
+        np.testing.assert_allclose(mine.mass, stock.body_mass[b], rtol=1e-9)
+        np.testing.assert_allclose(mine.inertia, stock.body_inertia[b], rtol=1e-9)
+        np.testing.assert_allclose(mine.ipos, stock.body_ipos[b], atol=1e-12)
 
 
 @pytest.mark.parametrize("robot_name, sets", [("h1", ("knees", "shins")), ("h1", ("upper_shins",)),

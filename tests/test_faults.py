@@ -394,6 +394,8 @@ def test_run_dir_is_refused_before_the_env_is_built(tmp_path, monkeypatch):
     (["ppo.learning_rate=1"], "override 'ppo.learning_rate=1': only env.KEY=VALUE"),
     (["env.noise.enabled=true", "--backend", "mujoco"], "--backend mujoco runs the stock model"),
     (["env.randomization.massive=1"], "unknown config field 'env.randomization.massive'"),
+    (["env.physics.colliders=elbows"], "robot h1 has no collider sets ['elbows']"),
+    (["env.ctrl_dt=0.01"], "trained at a control period of 0.02 s, h1_flat steps at 0.01 s"),
 ])
 def test_eval_refuses_bad_input_in_one_line(args, expected, capsys):
     """eval.py: a bad episode count or length, a native run of one robot's policy on another
@@ -410,13 +412,21 @@ def test_eval_refuses_bad_input_in_one_line(args, expected, capsys):
     assert expected in err[-1] and "error: " in err[-1], err
 
 
-def test_eval_overrides_reach_the_evaluated_env(monkeypatch):
-    """eval.py env.KEY=VALUE: the MJX env it evaluates in has the overridden values (here
-    another task's randomisation), on top of the policy file's physics."""
+def test_eval_overrides_reach_the_evaluated_env(monkeypatch, tmp_path):
+    """eval.py env.KEY=VALUE: the MJX env it evaluates in has the overridden values, on top of
+    the policy file's recorded physics, and over what the evaluation fixes itself (noise)."""
     import eval as eval_cli
     from jaxloco.evaluation import evaluate as ev
     from jaxloco.tasks import get_task
 
+    with np.load(REPO / "policies" / "h1_flat.npz") as f:
+        arrays = {k: f[k] for k in f.files}
+    meta = json.loads(str(arrays["meta"]))
+    meta["physics"] = {**cfglib.to_dict(get_task("h1_flat").config().physics),
+                       "joint_frictionloss": 0.07}
+    arrays["meta"] = np.array(json.dumps(meta))
+    policy = tmp_path / "policy.npz"
+    np.savez(policy, **arrays)
     seen = {}
 
     class Stop(Exception):
@@ -427,10 +437,14 @@ def test_eval_overrides_reach_the_evaluated_env(monkeypatch):
         raise Stop
 
     monkeypatch.setattr(ev, "evaluate", capture)
-    with pytest.raises(Stop):
-        eval_cli.main(["--policy", str(REPO / "policies" / "h1_flat.npz"),
-                       "env.randomization_enabled=true", "env.physics.joint_frictionloss=0.1"])
-    config = seen["config"]
-    assert config.randomization_enabled and config.physics.joint_frictionloss == 0.1
     default = ev.trained_config(get_task("h1_flat"), {}, "h1_flat")
-    assert not default.randomization_enabled and default.physics.joint_frictionloss != 0.1
+    assert not default.randomization_enabled and default.physics.joint_frictionloss != 0.07
+    with pytest.raises(Stop):
+        eval_cli.main(["--policy", str(policy), "env.randomization_enabled=true",
+                       "env.noise.enabled=true"])
+    config = seen["config"]
+    assert config.randomization_enabled and config.noise.enabled
+    assert config.physics.joint_frictionloss == 0.07   # the file's, kept
+    with pytest.raises(Stop):
+        eval_cli.main(["--policy", str(policy), "env.physics.joint_frictionloss=0.2"])
+    assert seen["config"].physics.joint_frictionloss == 0.2 and not seen["config"].noise.enabled

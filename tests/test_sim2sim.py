@@ -240,8 +240,11 @@ def test_stairs_collider_bench_switches_only_the_named_shapes():
 
     robot = get_robot("h1")
     stock = stairs_model("h1", 0.2)
-    np.testing.assert_array_equal(scene(robot, 0.2, "all").geom_conaffinity,
-                                  stock.geom_conaffinity)
+    every = scene(robot, 0.2, "all")
+    for field in ("geom_contype", "geom_conaffinity"):
+        np.testing.assert_array_equal(getattr(every, field), getattr(stock, field))
+    mine = every.geom_bodyid != 0   # the stock robot's shapes collide with each other too
+    assert np.sum(every.geom_contype[mine] & every.geom_conaffinity[mine] > 0) > 20
     feet = {n for names in robot.foot_geoms for n in names}
     for sets, extra in (("none", set()), ("knees,upper_shins", {
             "left_knee", "right_knee", "left_upper_shin", "right_upper_shin"})):

@@ -1,11 +1,11 @@
 """Vmapped policy evaluation over a grid of commands, with deterministic actions.
 
 Every env runs one episode with a fixed command (no resampling, no heading controller, no
-observation noise unless asked) until it falls or reaches the time limit. Reported per
-command and overall: linear and yaw-rate tracking error (while alive), fall rate, mean
-episode length, distance walked and the per-term reward sums. On terrain, episode i starts
-on tile i mod (levels x columns), so every tile gets its share of episodes, and the report
-adds success (no fall) and distance per terrain type and per level.
+observation noise unless asked) until it falls or reaches the time limit. Reported per command
+and overall: linear and yaw-rate tracking error (while alive), fall rate, mean episode length,
+net displacement (start to end) and the per-term reward sums. On terrain, episode i starts on
+tile i mod (levels x columns), so every tile gets its share of episodes, and the report adds
+success (no fall) and displacement per terrain type and per level.
 """
 
 from __future__ import annotations

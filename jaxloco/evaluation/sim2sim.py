@@ -282,7 +282,8 @@ def evaluate_stairs(policy: NumpyPolicy, step_height: float, commands: np.ndarra
     facing the stairs within U(-yaw, yaw) rad, under a fixed command. Success: the base
     reaches the top landing (0.2 m past the last riser) without a fall; the report gives
     success, falls and the mean height climbed (the highest ground under the base) per
-    command. model: a ``stairs_model`` of an edited scene to run in instead."""
+    command. model: a ``stairs_model`` of an edited scene to run in instead, built with the
+    same ``steps`` and ``tread`` (the top landing's x comes from them)."""
     if model is None:
         model = stairs_model(policy.meta["robot"], step_height, steps, tread)
     sim = NativeRobot(policy, model)

@@ -190,11 +190,7 @@ def build_spec(robot: Robot, physics: PhysicsConfig = PhysicsConfig(), *, visual
         for mesh in list(spec.meshes):
             spec.delete(mesh)
     feet = {name for names in robot.foot_geoms for name in names}
-    unknown = sorted(set(physics.colliders) - set(robot.colliders))
-    if unknown:
-        raise ValueError(f"env.physics.colliders: robot {robot.name} has no collider sets "
-                         f"{unknown} (it has {', '.join(sorted(robot.colliders)) or 'none'})")
-    legs = {name for key in physics.colliders for name in robot.colliders[key]}
+    legs = collider_geoms(robot, physics.colliders)
     found = set()
     for geom in spec.geoms:
         if geom.name in feet or geom.name in legs:
@@ -248,6 +244,16 @@ def build_spec(robot: Robot, physics: PhysicsConfig = PhysicsConfig(), *, visual
     opt.ls_iterations = physics.ls_iterations
     opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_EULERDAMP
     return spec
+
+
+def collider_geoms(robot: Robot, sets: tuple[str, ...]) -> set[str]:
+    """The geom names of the robot's collider ``sets`` (``Robot.colliders``); a ValueError
+    names unknown sets."""
+    unknown = sorted(set(sets) - set(robot.colliders))
+    if unknown:
+        raise ValueError(f"env.physics.colliders: robot {robot.name} has no collider sets "
+                         f"{unknown} (it has {', '.join(sorted(robot.colliders)) or 'none'})")
+    return {name for key in sets for name in robot.colliders[key]}
 
 
 def name_geoms(spec: mujoco.MjSpec, body: str, kind: mujoco.mjtGeom,

@@ -1,0 +1,87 @@
+"""Where a policy's legs touch native box stairs: for each robot body other than the feet (the
+ankle links), how many control steps have it touching a riser or tread, and for the shin
+(knee link) where along it (its local z, m below the knee axis) the contacts are; stock
+model, every collision shape, upright states only (base tilt under 0.4 rad: falls
+excluded); JSON out.
+
+    python bench/stairs_contacts.py --policy policies/h1_rough.npz --step-height 0.2 0.23
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections import Counter
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--policy", type=Path, default=Path("policies/h1_rough.npz"))
+    parser.add_argument("--step-height", type=float, nargs="+", default=[0.2, 0.23])
+    parser.add_argument("--speeds", type=float, nargs="+", default=[0.5, 0.8])
+    parser.add_argument("--episodes", type=int, default=10, help="per speed and height")
+    parser.add_argument("--shin-body", default="knee_link", help="body suffix of the shin")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path)
+    args = parser.parse_args()
+
+    import numpy as np
+
+    from jaxloco.deployment.numpy_policy import NumpyPolicy
+    from jaxloco.evaluation.sim2sim import NativeRobot, _quat_to_mat, stairs_model
+
+    policy = NumpyPolicy.load(args.policy)
+    rows = []
+    for height in args.step_height:
+        model = stairs_model(policy.meta["robot"], height)
+        sim = NativeRobot(policy, model)
+        steps = {model.geom(f"step{i}").id for i in range(8)}
+        top_x = 1.0 + 8 * 0.3 + 0.2
+        rng = np.random.default_rng(args.seed)
+        bodies, shin_z, upright_steps = Counter(), [], 0
+        for speed in args.speeds:
+            for _ in range(args.episodes):
+                sim.reset((0.0, 0.0), yaw=float(rng.uniform(-0.3, 0.3)))
+                for _ in range(int(round(20.0 / policy.meta["ctrl_dt"]))):
+                    sim.step(np.array([speed, 0.0, 0.0]))
+                    d = sim.data
+                    if _quat_to_mat(d.qpos[3:7])[2, 2] < np.cos(0.4) or d.qpos[0] > top_x:
+                        break
+                    upright_steps += 1
+                    touching = set()
+                    for c in d.contact[: d.ncon]:
+                        for mine, other in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
+                            body = int(model.geom_bodyid[mine])
+                            name = model.body(body).name
+                            if other not in steps or body == 0 or "ankle" in name:
+                                continue  # not a stair contact, or a foot (ankle link)
+                            touching.add(name)
+                            if name.endswith(args.shin_body):
+                                local = d.xmat[body].reshape(3, 3).T @ (c.pos - d.xpos[body])
+                                shin_z.append(float(local[2]))
+                    bodies.update(touching)
+        z = -np.asarray(shin_z)
+        row = {"step_height": height, "upright_control_steps": upright_steps,
+               "steps_touching_by_body": dict(bodies.most_common()),
+               "shin_contacts": len(z),
+               "shin_depth_below_knee_axis_quantiles": dict(zip(
+                   ("0", "10", "25", "50", "75", "90", "100"),
+                   np.quantile(z, [0, .1, .25, .5, .75, .9, 1]).round(3).tolist()))
+               if len(z) else {},
+               "shin_share_within_0.25m": float(np.mean(z <= 0.25)) if len(z) else None}
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps({"policy": str(args.policy), "episodes": args.episodes,
+                                        "speeds": args.speeds, "rows": rows}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
