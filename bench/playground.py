@@ -7,8 +7,12 @@ Playground side: its own env (``impl`` jax, the MJX it published with, or warp i
 trained by Brax PPO with Playground's own config for the task
 (``locomotion_params.brax_ppo_config``: 8192 envs, unroll 20, 32 minibatches of 256, 4 updates
 per batch, 512-256-128 networks), wrapped as Playground's training script wraps it, without
-domain randomisation (its script's default). Its rate is Brax's own ``training/sps`` of each
-training epoch after the first (which compiles); evaluation is not counted.
+domain randomisation (its script's default). Its rate is the median of Brax's own
+``training/sps`` over the training epochs after the second; evaluation is not counted. The
+first two epochs compile: with JAX_LOG_COMPILES=1 (on the CPU, 2026-12-17, Brax 0.14.2) the
+training epoch compiles on its first call and again on its second (JAX logs the same shapes
+and shardings for both; the cause was not traced), so their rates are compile time (12 and
+12 env steps/s against 486 for the third, tiny config); hence at least 3 epochs.
 jaxloco side: ``bench/throughput.py``'s training rate of ``--env`` at the same batch, and both
 envs' raw rate (the vmapped step with uniform random actions, no resets).
 
@@ -57,6 +61,9 @@ def _brax_on_new_jax() -> None:
             setattr(jax, name, fn)
 
 
+COMPILING_EPOCHS = 2  # Brax's training epoch compiles on its first two calls (docstring)
+
+
 def playground_rate(task: str, impl: str, num_envs: int, epochs: int,
                     steps_per_epoch: int, overrides: dict) -> dict:
     """Brax PPO on Playground's env with Playground's config; per-epoch training/sps."""
@@ -90,7 +97,7 @@ def playground_rate(task: str, impl: str, num_envs: int, epochs: int,
               network_factory=factory, num_eval_envs=num_eval_envs, seed=1,
               wrap_env_fn=wrapper.wrap_for_brax_training, **training)
     sps = [e["training/sps"] for e in log if "training/sps" in e]
-    steady = sps[1:] or sps
+    steady = sps[COMPILING_EPOCHS:]
     return {"playground_task": task, "playground_impl": impl, "playground_overrides": overrides,
             "playground_config": {k: (list(v) if isinstance(v, tuple) else v)
                                   for k, v in training.items()
@@ -109,7 +116,7 @@ def main() -> int:
     parser.add_argument("--impl", default="jax", choices=["jax", "warp"])
     parser.add_argument("--num-envs", type=int, default=8192)
     parser.add_argument("--epochs", type=int, default=3,
-                        help="Playground training epochs (the first one compiles)")
+                        help="Playground training epochs (the first two compile; at least 3)")
     parser.add_argument("--steps-per-epoch", type=int, default=5_000_000)
     parser.add_argument("--pg", nargs="*", default=[], metavar="KEY=INT",
                         help="override Playground's PPO config (smoke tests only: the "
@@ -118,6 +125,9 @@ def main() -> int:
     parser.add_argument("--out", type=Path)
     parser.add_argument("overrides", nargs="*", help="jaxloco config overrides, as for train.py")
     args = parser.parse_args()
+    if args.epochs <= COMPILING_EPOCHS:
+        parser.error(f"--epochs {args.epochs}: the first {COMPILING_EPOCHS} compile, so at "
+                     f"least {COMPILING_EPOCHS + 1} are needed for a rate")
 
     from jaxloco import config as cfglib
     import envs  # noqa: F401  (registers the task definitions)
