@@ -176,16 +176,10 @@ def _make(task, config, overrides, name):
     """The env of ``config`` with the command line's env overrides applied last (so that they
     win over what the evaluation sets itself, such as noise off), or None after one error
     line for an override or a config the env cannot be built from."""
-    import dataclasses
-
-    from jaxloco import config as cfglib
-    from jaxloco.running.experiment import default_config
+    from jaxloco.running.experiment import override_env
 
     try:
-        if overrides:  # set on the whole experiment config: errors name env.KEY
-            root = dataclasses.replace(default_config(name), env=config)
-            config = cfglib.override(root, overrides).env
-        return task.make(config)
+        return task.make(override_env(name, config, overrides) if overrides else config)
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return None

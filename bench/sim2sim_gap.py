@@ -55,14 +55,14 @@ def training_model(env_name: str, physics: str = "", overrides: tuple[str, ...] 
     (a policy file's record, as JSON) and dotted ``overrides`` of the env config ("env."
     may lead them), read, never changed."""
     import envs  # noqa: F401  (registers the task definitions)
-    from jaxloco import config as cfglib
     from jaxloco.evaluation.evaluate import trained_config
+    from jaxloco.running.experiment import override_env
     from jaxloco.tasks import get_task
 
     task = get_task(env_name)
     meta = {"env": env_name, "physics": json.loads(physics) if physics else None}
-    config = cfglib.override(trained_config(task, meta, env_name),
-                             [o.removeprefix("env.") for o in overrides])
+    config = override_env(env_name, trained_config(task, meta, env_name),
+                          [o if o.startswith("env.") else f"env.{o}" for o in overrides])
     return task.make(config).mj_model
 
 

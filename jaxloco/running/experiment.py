@@ -109,6 +109,13 @@ def default_config(env_name: str) -> ExperimentConfig:
                             ppo=dataclasses.replace(PPOConfig(), **task.ppo))
 
 
+def override_env(env_name: str, env_config: Any, overrides: list[str]) -> Any:
+    """``env_config`` (a config of task ``env_name``) with ``env.KEY=VALUE`` overrides, set on
+    the whole experiment config so that errors name the field as the command line does."""
+    root = dataclasses.replace(default_config(env_name), env=env_config)
+    return cfglib.override(root, overrides).env
+
+
 def load_config(run_dir: str | Path) -> ExperimentConfig:
     """The config a run directory trains with now (its resumes applied), validated."""
     data, _ = resuming.read_config(Path(run_dir))
