@@ -33,38 +33,39 @@ def main() -> int:
     import numpy as np
 
     from jaxloco.deployment.numpy_policy import NumpyPolicy
-    from jaxloco.evaluation.sim2sim import NativeRobot, _quat_to_mat, stairs_model
+    from jaxloco.evaluation.sim2sim import _quat_to_mat, evaluate_stairs, stairs_model
 
     policy = NumpyPolicy.load(args.policy)
+    commands = np.array([[v, 0.0, 0.0] for v in args.speeds])
     rows = []
     for height in args.step_height:
         model = stairs_model(policy.meta["robot"], height)
-        sim = NativeRobot(policy, model)
         steps = {model.geom(f"step{i}").id for i in range(8)}
-        top_x = 1.0 + 8 * 0.3 + 0.2
-        rng = np.random.default_rng(args.seed)
-        bodies, shin_z, upright_steps = Counter(), [], 0
-        for speed in args.speeds:
-            for _ in range(args.episodes):
-                sim.reset((0.0, 0.0), yaw=float(rng.uniform(-0.3, 0.3)))
-                for _ in range(int(round(20.0 / policy.meta["ctrl_dt"]))):
-                    sim.step(np.array([speed, 0.0, 0.0]))
-                    d = sim.data
-                    if _quat_to_mat(d.qpos[3:7])[2, 2] < np.cos(0.4) or d.qpos[0] > top_x:
-                        break
-                    upright_steps += 1
-                    touching = set()
-                    for c in d.contact[: d.ncon]:
-                        for mine, other in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
-                            body = int(model.geom_bodyid[mine])
-                            name = model.body(body).name
-                            if other not in steps or body == 0 or "ankle" in name:
-                                continue  # not a stair contact, or a foot (ankle link)
-                            touching.add(name)
-                            if name.endswith(args.shin_body):
-                                local = d.xmat[body].reshape(3, 3).T @ (c.pos - d.xpos[body])
-                                shin_z.append(float(local[2]))
-                    bodies.update(touching)
+        bodies, shin_z, upright = Counter(), [], [0]
+
+        def log(sim) -> bool:
+            """Count one control step's stair contacts; end the episode once tilted."""
+            d = sim.data
+            if _quat_to_mat(d.qpos[3:7])[2, 2] < np.cos(0.4):
+                return True
+            upright[0] += 1
+            touching = set()
+            for c in d.contact[: d.ncon]:
+                for mine, other in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
+                    body = int(model.geom_bodyid[mine])
+                    name = model.body(body).name
+                    if other not in steps or body == 0 or "ankle" in name:
+                        continue  # not a stair contact, or a foot (ankle link)
+                    touching.add(name)
+                    if name.endswith(args.shin_body):
+                        local = d.xmat[body].reshape(3, 3).T @ (c.pos - d.xpos[body])
+                        shin_z.append(float(local[2]))
+            bodies.update(touching)
+            return False
+
+        evaluate_stairs(policy, height, commands, args.episodes, seed=args.seed, model=model,
+                        on_step=log)
+        upright_steps = upright[0]
         z = -np.asarray(shin_z)
         row = {"step_height": height, "upright_control_steps": upright_steps,
                "steps_touching_by_body": dict(bodies.most_common()),

@@ -14,6 +14,7 @@ compared.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Callable
 
 import mujoco
 import numpy as np
@@ -277,13 +278,16 @@ def stairs_model(robot: str, step_height: float, steps: int = 8, tread: float = 
 def evaluate_stairs(policy: NumpyPolicy, step_height: float, commands: np.ndarray,
                     episodes_per_command: int = 10, episode_s: float = 20.0, seed: int = 0,
                     yaw: float = 0.3, steps: int = 8, tread: float = 0.3,
-                    record: int = 0, model: mujoco.MjModel | None = None) -> dict:
+                    record: int = 0, model: mujoco.MjModel | None = None,
+                    on_step: Callable[[NativeRobot], bool] | None = None) -> dict:
     """Climb ``stairs_model``'s staircase: each episode starts 1 m before the first riser,
     facing the stairs within U(-yaw, yaw) rad, under a fixed command. Success: the base
     reaches the top landing (0.2 m past the last riser) without a fall; the report gives
     success, falls and the mean height climbed (the highest ground under the base) per
     command. model: a ``stairs_model`` of an edited scene to run in instead, built with the
-    same ``steps`` and ``tread`` (the top landing's x comes from them)."""
+    same ``steps`` and ``tread`` (the top landing's x comes from them). on_step: called with
+    the robot after each control step that neither fell nor reached the top; True ends the
+    episode there (counted as neither)."""
     if model is None:
         model = stairs_model(policy.meta["robot"], step_height, steps, tread)
     sim = NativeRobot(policy, model)
@@ -311,6 +315,8 @@ def evaluate_stairs(policy: NumpyPolicy, step_height: float, commands: np.ndarra
                     break
                 if d.qpos[0] > top_x:
                     outcome["success"] += 1
+                    break
+                if on_step is not None and on_step(sim):
                     break
             outcome["climbed"].append(climbed)
             if traj:
