@@ -18,9 +18,10 @@ reset_with_curriculum.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
-from typing import Any
+from typing import Any, Iterator
 
 import jax
 import jax.numpy as jnp
@@ -34,9 +35,13 @@ from jaxloco import config as cfglib
 from jaxloco import math as jmath
 from jaxloco import precision
 from jaxloco.robots import get_robot
+from jaxloco.sim import hfield_contact
 from jaxloco.sim import randomization as dr
 from jaxloco.sim import robot as rb
 from jaxloco.sim import terrain as T
+
+SPHERE_HFIELD = ("closest", "mjx")
+"""Choices of ``PhysicsConfig.sphere_hfield``."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -136,8 +141,12 @@ class RobotEnv(Env):
         self.ids = rb.robot_ids(self.robot, self.mj_model)
         if not np.array_equal(self.ids.actuator, np.arange(self.robot.num_joints)):
             raise ValueError(f"robot {self.robot.name}: actuators must be in joint_names order")
+        if config.physics.sphere_hfield not in SPHERE_HFIELD:
+            raise ValueError(f"env.physics.sphere_hfield={config.physics.sphere_hfield!r}: "
+                             f"expected one of {', '.join(SPHERE_HFIELD)}")
         self.mjx_model = mjx.put_model(self.mj_model, impl="jax")
-        self._data0 = mjx.make_data(self.mjx_model, impl="jax")
+        with self.physics_scope():  # the contact arrays are sized by the collision functions
+            self._data0 = mjx.make_data(self.mjx_model, impl="jax")
         substeps = config.ctrl_dt / config.physics.timestep
         if abs(substeps - round(substeps)) > 1e-6:
             raise ValueError(f"ctrl_dt {config.ctrl_dt} is not a multiple of the physics "
@@ -297,13 +306,22 @@ class RobotEnv(Env):
 
     def step(self, state: State, action: jax.Array) -> State:
         """One policy step (``n_substeps`` physics steps). action: [A]."""
-        with precision.scope(self.config.physics.matmul_precision):
+        with self.physics_scope():
             return self._step(state, action)
+
+    @contextlib.contextmanager
+    def physics_scope(self) -> Iterator[None]:
+        """What every trace of this env's MJX physics runs under: its matmul precision and
+        its sphere / height-field collider (``PhysicsConfig.sphere_hfield``)."""
+        physics = self.config.physics
+        with precision.scope(physics.matmul_precision), \
+                hfield_contact.use(physics.sphere_hfield == "closest"):
+            yield
 
     # ----------------------------------------------------------------- reset and step
 
     def _reset(self, rng: jax.Array, curriculum: dict[str, jax.Array]) -> State:
-        with precision.scope(self.config.physics.matmul_precision):
+        with self.physics_scope():
             return self._fresh(rng, curriculum)
 
     def _fresh(self, rng: jax.Array, curriculum: dict[str, jax.Array]) -> State:
