@@ -5,10 +5,10 @@
     python bench/colliders.py --env h1_rough --sets none knees shins knees,shins
     python bench/colliders.py --env g1_rough --sets none shins shins,thighs --num-envs 8192
     python bench/colliders.py --env g1_flat --field self_collisions --sets none wrists_hips
-    python bench/colliders.py --env g1_rough --field sphere_hfield --sets mjx closest
+    python bench/colliders.py --env g1_rough --field hfield_contacts --sets mjx closest
 
 --field self_collisions compares choices of env.physics.self_collisions (the robot's
-self-collision pairs) instead, the task's other settings as they are; --field sphere_hfield
+self-collision pairs) instead, the task's other settings as they are; --field hfield_contacts
 compares the sphere / height-field colliders (MJX's prisms, jaxloco's closest point).
 
 raw: a jitted lax.scan of the vmapped env step with uniform random actions (no learning,
@@ -32,7 +32,7 @@ def main() -> int:
     parser.add_argument("--env", default="h1_rough")
     parser.add_argument("--sets", nargs="+", default=["none", "knees,shins"],
                         help="collider choices: comma-separated set names, 'none' for feet only")
-    parser.add_argument("--field", choices=("colliders", "self_collisions", "sphere_hfield"),
+    parser.add_argument("--field", choices=("colliders", "self_collisions", "hfield_contacts"),
                         default="colliders", help="the env.physics field the sets are for")
     parser.add_argument("--num-envs", type=int, default=8192)
     parser.add_argument("--raw-steps", type=int, default=100)
@@ -50,7 +50,7 @@ def main() -> int:
     device = jax.devices()[0]
     runs = []
     for sets in args.sets:
-        if args.field == "sphere_hfield":
+        if args.field == "hfield_contacts":
             value = sets
         else:  # a tuple of set names
             value = "()" if sets == "none" else f"({sets})"

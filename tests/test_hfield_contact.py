@@ -10,6 +10,7 @@ from mujoco import mjx
 from jaxloco.sim import hfield_contact as hc
 
 RADIUS = 0.03
+CAPSULE = (0.014, 0.048)  # radius, half-length
 
 
 def test_closest_point_on_triangle_is_the_nearest_of_dense_samples():
@@ -26,7 +27,7 @@ def test_closest_point_on_triangle_is_the_nearest_of_dense_samples():
         assert np.linalg.norm(got - p) >= best - 0.02  # the samples are 0.005 apart in u, v
 
 
-def _scene(heights: np.ndarray, size=(0.75, 0.55, 0.3, 0.1)) -> mujoco.MjModel:
+def _scene(heights: np.ndarray, size=(0.75, 0.55, 0.3, 0.1), capsule=False) -> mujoco.MjModel:
     spec = mujoco.MjSpec()
     spec.add_hfield(name="t", size=list(size), nrow=heights.shape[0], ncol=heights.shape[1],
                     userdata=heights.astype(np.float32).ravel().tolist())
@@ -34,18 +35,22 @@ def _scene(heights: np.ndarray, size=(0.75, 0.55, 0.3, 0.1)) -> mujoco.MjModel:
                             pos=[0.1, -0.2, 0.05])
     body = spec.worldbody.add_body(name="ball", pos=[0, 0, 1])
     body.add_freejoint()
-    body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[RADIUS, 0, 0])
+    if capsule:  # the H1's mid-foot capsule
+        body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[CAPSULE[0], CAPSULE[1], 0])
+    else:
+        body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[RADIUS, 0, 0])
     return spec.compile()
 
 
 def _contacts(model: mujoco.MjModel, centres: np.ndarray, closest: bool):
-    """(dist [N, ncon], normal [N, ncon, 3]) of the ball at each centre."""
+    """(dist [N, ncon], normal [N, ncon, 3]) of the body at each centre ([N, 3] positions or
+    [N, 7] positions and quaternions)."""
     with hc.use(closest):
         mx = mjx.put_model(model, impl="jax")
         d0 = mjx.make_data(mx, impl="jax")
 
         def collide(xyz):
-            d = mjx.kinematics(mx, d0.replace(qpos=d0.qpos.at[:3].set(xyz)))
+            d = mjx.kinematics(mx, d0.replace(qpos=d0.qpos.at[:xyz.shape[0]].set(xyz)))
             return mjx.collision(mx, d)._impl.contact
 
         contact = jax.jit(jax.vmap(collide))(jnp.asarray(centres, jnp.float32))
@@ -139,12 +144,72 @@ def test_env_choice_sizes_the_contacts_and_is_restored():
     small = ["env.terrain.num_levels=2", "env.terrain.num_cols=7", "env.terrain.border=2.0"]
     sizes = {}
     for choice in ("mjx", "closest"):
-        config = cfglib.override(base, [*small, f"env.physics.sphere_hfield={choice}"])
+        config = cfglib.override(base, [*small, f"env.physics.hfield_contacts={choice}"])
         env = experiment.build_env(config)
         sizes[choice] = env._data0._impl.contact.dist.shape[0]
     feet = sum(len(f) for f in env.robot.foot_geoms)  # the G1's foot spheres
     assert sizes["mjx"] - sizes["closest"] == 2 * feet
     from mujoco.mjx._src import collision_driver
-    assert collision_driver._COLLISION_FUNC[hc.KEY] is hc.MJX_SPHERE_HFIELD
-    with pytest.raises(ValueError, match="sphere_hfield='prisms'"):
-        experiment.build_env(cfglib.override(base, [*small, "env.physics.sphere_hfield=prisms"]))
+    assert collision_driver._COLLISION_FUNC[hc.SPHERE] is hc.MJX_FUNCTIONS[hc.SPHERE]
+    with pytest.raises(ValueError, match="hfield_contacts='prisms'"):
+        experiment.build_env(cfglib.override(base, [*small, "env.physics.hfield_contacts=prisms"]))
+
+
+@pytest.fixture(scope="module")
+def capsules():
+    """A rough field and random capsule poses whose axis is within a radius of the surface."""
+    rng = np.random.default_rng(2)
+    model = _scene(rng.uniform(0, 1, (12, 16)), size=(0.75, 0.55, 0.1, 0.1), capsule=True)
+    radius, half = CAPSULE
+    poses = []
+    for _ in range(300):
+        x, y = rng.uniform([-0.5, -0.6], [0.7, 0.2])
+        quat = rng.normal(size=4)
+        quat /= np.linalg.norm(quat)
+        mat = np.zeros(9)
+        mujoco.mju_quat2Mat(mat, quat)
+        axis = mat.reshape(3, 3)[:, 2]
+        t = np.linspace(-half, half, 9)
+        ground = _surface_z(model, np.column_stack([x + t * axis[0], y + t * axis[1]]))
+        z = np.max(ground - t * axis[2]) + rng.uniform(-0.5, 1.5) * radius
+        poses.append([x, y, z, *quat])
+    return model, np.array(poses)
+
+
+def _native_depth(model: mujoco.MjModel, poses: np.ndarray) -> np.ndarray:
+    data = mujoco.MjData(model)
+    out = []
+    for pose in poses:
+        data.qpos[:] = pose
+        mujoco.mj_forward(model, data)
+        out.append(min((data.contact[i].dist for i in range(data.ncon)), default=1.0))
+    return np.array(out)
+
+
+def test_capsule_deepest_contact_is_native_mujoco_s(capsules):
+    """Where the capsule's axis stays above the surface (less than a radius deep), the deepest
+    of jaxloco's 3 contacts is native MuJoCo's deepest contact (its convex-hfield collider)."""
+    model, poses = capsules
+    native = _native_depth(model, poses)
+    dist, n = _contacts(model, poses, closest=True)
+    assert dist.shape[1] == 3
+    shallow = (native < 0) & (native > -CAPSULE[0])
+    assert shallow.sum() > 150
+    np.testing.assert_allclose(dist.min(1)[shallow], native[shallow], atol=2e-4)
+    assert ((dist.min(1) < 0) == (native < 0))[native > -CAPSULE[0]].mean() > 0.99
+    assert (n[dist < 0][:, 2] > 0).all()  # every active normal points out of the terrain
+
+
+def test_a_capsule_across_a_ridge_gets_a_middle_contact():
+    """A level capsule lying across a ridge under its middle touches with its middle, as the
+    ends hang clear: only the third contact is active, at MJX's and native MuJoCo's depth."""
+    heights = np.zeros((12, 16))
+    heights[:, 8] = 1.0  # a 0.1 m ridge along y, at x = 0.15
+    model = _scene(heights, size=(0.75, 0.55, 0.1, 0.1), capsule=True)
+    level = [np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0]  # axis along x
+    pose = np.array([[0.15, -0.2, 0.05 + 0.1 + CAPSULE[0] - 0.002, *level]])
+    dist, n = _contacts(model, pose, closest=True)
+    assert (dist[0, :2] > 0).all() and dist[0, 2] == pytest.approx(-0.002, abs=1e-4)
+    assert n[0, 2, 2] > 0.999
+    assert dist[0, 2] == pytest.approx(_native_depth(model, pose)[0], abs=1e-4)
+    assert dist[0, 2] == pytest.approx(_contacts(model, pose, closest=False)[0].min(), abs=1e-4)

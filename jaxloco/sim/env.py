@@ -40,8 +40,8 @@ from jaxloco.sim import randomization as dr
 from jaxloco.sim import robot as rb
 from jaxloco.sim import terrain as T
 
-SPHERE_HFIELD = ("closest", "mjx")
-"""Choices of ``PhysicsConfig.sphere_hfield``."""
+HFIELD_CONTACTS = ("closest", "mjx")
+"""Choices of ``PhysicsConfig.hfield_contacts``."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -141,9 +141,9 @@ class RobotEnv(Env):
         self.ids = rb.robot_ids(self.robot, self.mj_model)
         if not np.array_equal(self.ids.actuator, np.arange(self.robot.num_joints)):
             raise ValueError(f"robot {self.robot.name}: actuators must be in joint_names order")
-        if config.physics.sphere_hfield not in SPHERE_HFIELD:
-            raise ValueError(f"env.physics.sphere_hfield={config.physics.sphere_hfield!r}: "
-                             f"expected one of {', '.join(SPHERE_HFIELD)}")
+        if config.physics.hfield_contacts not in HFIELD_CONTACTS:
+            raise ValueError(f"env.physics.hfield_contacts={config.physics.hfield_contacts!r}: "
+                             f"expected one of {', '.join(HFIELD_CONTACTS)}")
         self.mjx_model = mjx.put_model(self.mj_model, impl="jax")
         with self.physics_scope():  # the contact arrays are sized by the collision functions
             self._data0 = mjx.make_data(self.mjx_model, impl="jax")
@@ -312,10 +312,10 @@ class RobotEnv(Env):
     @contextlib.contextmanager
     def physics_scope(self) -> Iterator[None]:
         """What every trace of this env's MJX physics runs under: its matmul precision and
-        its sphere / height-field collider (``PhysicsConfig.sphere_hfield``)."""
+        its sphere / height-field collider (``PhysicsConfig.hfield_contacts``)."""
         physics = self.config.physics
         with precision.scope(physics.matmul_precision), \
-                hfield_contact.use(physics.sphere_hfield == "closest"):
+                hfield_contact.use(physics.hfield_contacts == "closest"):
             yield
 
     # ----------------------------------------------------------------- reset and step

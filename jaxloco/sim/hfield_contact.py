@@ -1,29 +1,36 @@
-"""A cheaper sphere / height-field contact for MJX: the closest point of the triangulated
-surface, instead of MJX's convex collision with every prism around the sphere.
+"""Cheaper sphere and capsule contacts with a height field for MJX: closest points of the
+triangulated surface, instead of MJX's convex test against every prism around the shape.
 
-MJX (``mujoco.mjx``, JAX implementation) collides a sphere with a height field by building
-the two triangular prisms of each cell in a grid around it, running its sphere-convex test
-against each prism and keeping 4 manifold points per pair. On the G1's 5 mm foot spheres
-that is 8 prism tests and 4 contacts (each 4 constraint rows at condim 3) per sphere, for
-contacts that are, on a smooth surface, one point.
+MJX (``mujoco.mjx``, JAX implementation) collides a sphere or a capsule with a height field
+by building the two triangular prisms of each cell in a grid around it (sized by the shape's
+bounding radius), running its convex test against each prism and keeping 4 manifold points
+per pair. For the H1's six foot capsules that is 18 prism tests each and 24 contacts in all
+(each 4 constraint rows at condim 3), and it was most of what made h1_rough slower than
+h1_flat: on the 2-core CPU the collision was about 60% of an h1_rough physics step.
 
-``sphere_hfield`` computes, for each of the same triangles (MuJoCo's triangulation of the
-height field: each cell split along its (0, 0)-(1, 1) diagonal), the closest point to the
-sphere's centre (projection onto the triangle's plane if it falls inside, else the closest
-point of its three edges), and returns the deepest contact and the deepest one whose normal
-differs from it by more than ~8 degrees (the second face at a concave corner, such as a
-stair's tread and riser; inactive, distance 1, where there is none): 2 contacts per sphere.
-A centre under the surface (a penetration deeper than the radius) is pushed out through the
-nearest surface point, where MJX's convex test against one prism may use a prism's side wall,
-which lies inside the terrain.
-The normal points from the height field to the sphere, as MJX's; the position is halfway
-between the two surfaces, as MJX's.
+Here, for each of the same triangles (MuJoCo's triangulation of the height field: each cell
+split along its (0, 0)-(1, 1) diagonal):
 
-MJX chooses its collision functions from a table keyed by geom types (a private module,
-``mujoco.mjx._src.collision_driver``); ``use(True)`` is a context manager that puts this one
-in that table while a model's data is made and while its steps are traced, which is how
-``RobotEnv`` applies ``PhysicsConfig.sphere_hfield``. ``tests/test_hfield_contact.py`` checks
-it against brute-force geometry and against MJX's own collider.
+- ``sphere_hfield``: the closest point to the centre (projection onto the triangle's plane
+  where it falls inside, else the nearest point of its edges); the deepest contact, and the
+  deepest one whose normal is more than ~8 degrees from it (the second face at a concave
+  corner, such as a stair's tread and riser; inactive, distance 1, where there is none):
+  2 contacts per sphere.
+- ``capsule_hfield``: that deepest contact for the sphere at each end of the capsule (the two
+  contacts a capsule lying on a plane has in MuJoCo), and that of the sphere at the axis
+  point nearest a triangle edge where it is deeper than both (a stair nose or ridge under
+  the middle): 3 contacts per capsule.
+
+A point under the surface (a penetration deeper than the radius) is pushed out through the
+nearest surface point, where MJX's convex test against one prism may use the prism's side
+wall, which lies inside the terrain. Normals point from the height field to the shape and
+positions lie halfway between the surfaces, as MJX's do.
+
+MJX chooses its collision functions from a table keyed by geom types (in a private module,
+``mujoco.mjx._src.collision_driver``). ``use(True)`` puts these in that table while a model's
+data is made and while its steps are traced, which is how ``RobotEnv`` applies
+``PhysicsConfig.hfield_contacts``; the table is restored afterwards.
+``tests/test_hfield_contact.py`` checks both against geometry and against MJX's colliders.
 """
 
 from __future__ import annotations
@@ -38,8 +45,9 @@ from mujoco.mjx._src import math as mjx_math
 from mujoco.mjx._src.collision_convex import collider
 from mujoco.mjx._src.types import GeomType
 
-KEY = (GeomType.HFIELD, GeomType.SPHERE)
-MJX_SPHERE_HFIELD = collision_driver._COLLISION_FUNC[KEY]
+SPHERE = (GeomType.HFIELD, GeomType.SPHERE)
+CAPSULE = (GeomType.HFIELD, GeomType.CAPSULE)
+MJX_FUNCTIONS = {key: collision_driver._COLLISION_FUNC[key] for key in (SPHERE, CAPSULE)}
 SECOND_NORMAL_COS = 0.99
 """A second contact is kept only where its normal is more than acos(0.99) ~ 8 degrees from
 the deepest one's."""
@@ -95,28 +103,45 @@ def _triangles(h, centre: jax.Array, rbound: jax.Array,
     return jnp.concatenate([first, second])
 
 
+def _up(tris: jax.Array) -> jax.Array:
+    """Unit upward normals of the triangles (both wind counter-clockwise seen from above)."""
+    a, b, c = tris[:, 0], tris[:, 1], tris[:, 2]
+    up = jnp.cross(b - a, c - a)
+    return up / jnp.maximum(jnp.linalg.norm(up, axis=-1, keepdims=True), 1e-12)
+
+
+def _point_contacts(centre: jax.Array, radius: jax.Array, tris: jax.Array, up: jax.Array):
+    """Per triangle: (dist [T], normal [T, 3], closest point [T, 3]) of a sphere at ``centre``.
+
+    A centre above the surface is outside the solid: the contacts are those of each triangle's
+    nearest point. One below it (a penetration deeper than the radius) leaves the solid through
+    the nearest surface point: only that triangle's contact is finite, pushing out towards it.
+    """
+    a, b, c = tris[:, 0], tris[:, 1], tris[:, 2]
+    closest = jax.vmap(closest_point_on_triangle, in_axes=(None, 0, 0, 0))(centre, a, b, c)
+    delta = centre - closest
+    length = jnp.linalg.norm(delta, axis=-1)
+    plane = jnp.sum((centre - a) * up, axis=-1)
+    under = jax.vmap(_covers, in_axes=(None, 0, 0, 0))(centre, a, b, c)
+    below = jnp.any(under & (plane < 0))
+    nearest = jnp.arange(length.shape[0]) == jnp.argmin(length)
+    dist = jnp.where(below, jnp.where(nearest, -length, jnp.inf), length) - radius
+    outward = jnp.where(below, -delta, delta) / jnp.maximum(length, 1e-12)[:, None]
+    normal = jnp.where((length > 1e-9)[:, None], outward, up)
+    return dist, normal, closest
+
+
+def _to_world(h, dist, pos, normal):
+    return (dist, jax.vmap(lambda p: h.mat @ p + h.pos)(pos),
+            jax.vmap(lambda n: h.mat @ n)(normal))
+
+
 def _sphere_hfield(h, s, subgrid_size: tuple[int, int]):
     """Contacts (dist [2], pos [2, 3], normal [2, 3]) of sphere ``s`` with height field ``h``."""
     radius = s.size[0]
     centre = h.mat.T @ (s.pos - h.pos)
     tris = _triangles(h, centre, radius, subgrid_size)
-    a, b, c = tris[:, 0], tris[:, 1], tris[:, 2]
-    up = jnp.cross(b - a, c - a)  # both triangles wind counter-clockwise seen from above
-    up = up / jnp.maximum(jnp.linalg.norm(up, axis=-1, keepdims=True), 1e-12)
-    closest = jax.vmap(closest_point_on_triangle, in_axes=(None, 0, 0, 0))(centre, a, b, c)
-    delta = centre - closest
-    length = jnp.linalg.norm(delta, axis=-1)
-    # A centre above the surface is outside the solid: the contacts are those of each nearest
-    # triangle point. One below it (a penetration deeper than the radius) leaves the solid
-    # through the nearest surface point: one contact, pushing out towards that point.
-    plane = jnp.sum((centre - a) * up, axis=-1)
-    under = jax.vmap(_covers, in_axes=(None, 0, 0, 0))(centre, a, b, c)
-    below = jnp.any(under & (plane < 0))
-    nearest = jnp.argmin(length)
-    dist = jnp.where(below, jnp.where(jnp.arange(length.shape[0]) == nearest,
-                                      -length, jnp.inf), length) - radius
-    outward = jnp.where(below, -delta, delta) / jnp.maximum(length, 1e-12)[:, None]
-    normal = jnp.where((length > 1e-9)[:, None], outward, up)
+    dist, normal, closest = _point_contacts(centre, radius, tris, _up(tris))
     first = jnp.argmin(dist)
     other = (jnp.sum(normal * normal[first], axis=-1) < SECOND_NORMAL_COS) & jnp.isfinite(dist)
     second = jnp.argmin(jnp.where(other, dist, jnp.inf))
@@ -124,7 +149,7 @@ def _sphere_hfield(h, s, subgrid_size: tuple[int, int]):
     dist = jnp.where(jnp.array([True, jnp.any(other)]), dist[idx], 1.0)
     normal = normal[idx]
     pos = (closest[idx] + centre - normal * radius) * 0.5
-    return dist, jax.vmap(lambda p: h.mat @ p + h.pos)(pos), jax.vmap(lambda n: h.mat @ n)(normal)
+    return _to_world(h, dist, pos, normal)
 
 
 @collider(ncon=2)
@@ -134,15 +159,60 @@ def sphere_hfield(h, s, subgrid_size: tuple[int, int]):
     return dist, pos, jax.vmap(mjx_math.make_frame)(normal)
 
 
+def _capsule_hfield(h, cap, subgrid_size: tuple[int, int]):
+    """Contacts (dist [3], pos [3, 3], normal [3, 3]) of capsule ``cap`` with height field ``h``:
+    the deepest contact of each end's sphere (as a capsule on a plane has, in MuJoCo), and
+    and that of the sphere at the axis point nearest a triangle edge, where it is deeper than
+    both (a stair nose or a ridge under the middle of the capsule; inactive, distance 1,
+    otherwise). Every contact is that of a sphere inside the capsule, so none is spurious."""
+    radius, half = cap.size[0], cap.size[1]
+    centre = h.mat.T @ (cap.pos - h.pos)
+    axis = h.mat.T @ cap.mat[:, 2]
+    ends = jnp.stack([centre - half * axis, centre + half * axis])
+    tris = _triangles(h, centre, radius + half, subgrid_size)
+    up = _up(tris)
+    dist, normal, closest = jax.vmap(_point_contacts, in_axes=(0, None, None, None))(
+        ends, radius, tris, up)
+    deepest = jnp.argmin(dist, axis=1)
+    end_dist = jnp.take_along_axis(dist, deepest[:, None], 1)[:, 0]
+    end_normal = normal[jnp.arange(2), deepest]
+    end_pos = (closest[jnp.arange(2), deepest] + ends - end_normal * radius) * 0.5
+
+    edges = jnp.stack([tris, jnp.roll(tris, -1, axis=1)], axis=2).reshape(-1, 2, 3)
+    on_axis, on_edge = jax.vmap(mjx_math.closest_segment_to_segment_points,
+                                in_axes=(None, None, 0, 0))(ends[0], ends[1], edges[:, 0],
+                                                            edges[:, 1])
+    # The sphere (the capsule's radius) at the axis point nearest a triangle edge: its
+    # deepest contact, like the ends', so that the sign and normal are those of the surface.
+    middle = on_axis[jnp.argmin(jnp.linalg.norm(on_axis - on_edge, axis=-1))]
+    dist, normal, closest = _point_contacts(middle, radius, tris, up)
+    j = jnp.argmin(dist)
+    mid_dist, mid_normal = dist[j], normal[j]
+    mid_active = mid_dist < jnp.min(end_dist) - 1e-4
+    mid_pos = (closest[j] + middle - mid_normal * radius) * 0.5
+    return _to_world(h, jnp.append(end_dist, jnp.where(mid_active, mid_dist, 1.0)),
+                     jnp.concatenate([end_pos, mid_pos[None]]),
+                     jnp.concatenate([end_normal, mid_normal[None]]))
+
+
+@collider(ncon=3)
+def capsule_hfield(h, cap, subgrid_size: tuple[int, int]):
+    """MJX collision function (height field, capsule): 3 contacts per pair."""
+    dist, pos, normal = _capsule_hfield(h, cap, subgrid_size)
+    return dist, pos, jax.vmap(mjx_math.make_frame)(normal)
+
+
 @contextlib.contextmanager
 def use(enabled: bool = True) -> Iterator[None]:
-    """Within this block MJX collides spheres with height fields through ``sphere_hfield``
-    (``enabled``) or through its own collider; the table is restored afterwards. Wrap both
-    ``mjx.make_data`` (it sizes the contact arrays) and the tracing of every step with it."""
+    """Within this block MJX collides spheres and capsules with height fields through
+    ``sphere_hfield`` and ``capsule_hfield`` (``enabled``) or through its own colliders; the
+    table is restored afterwards. Wrap both ``mjx.make_data`` (it sizes the contact arrays)
+    and the tracing of every step with it."""
     table = collision_driver._COLLISION_FUNC
-    before = table[KEY]
-    table[KEY] = sphere_hfield if enabled else MJX_SPHERE_HFIELD
+    before = {key: table[key] for key in MJX_FUNCTIONS}
+    ours = {SPHERE: sphere_hfield, CAPSULE: capsule_hfield}
+    table.update(ours if enabled else MJX_FUNCTIONS)
     try:
         yield
     finally:
-        table[KEY] = before
+        table.update(before)

@@ -49,11 +49,12 @@ class PhysicsConfig:
     self_collisions: tuple[str, ...] = ()
     """Sets of the robot's ``Robot.self_collisions`` (geom pairs, e.g. "wrists_hips") that
     collide with each other; none by default."""
-    sphere_hfield: str = "closest"
-    """How MJX collides spheres (the G1's feet, the H1's knees) with the terrain's height
-    field: "closest", jaxloco's closest point of the triangulated surface, 2 contacts per
-    sphere (``jaxloco.sim.hfield_contact``); or "mjx", MJX's own prism collider, 4 contacts
-    per sphere. Both give the same deepest contact (tested); "closest" is cheaper."""
+    hfield_contacts: str = "closest"
+    """How MJX collides spheres and capsules (the feet, the leg colliders) with the terrain's
+    height field: "closest", jaxloco's closest points of the triangulated surface, 2 contacts
+    per sphere and 3 per capsule (``jaxloco.sim.hfield_contact``); or "mjx", MJX's own
+    colliders (a convex test against every prism around the shape, 4 contacts per pair). The
+    deepest contact is the same (tested); "closest" is cheaper (bench/colliders.py)."""
 
 
 def menagerie_file(folder: str, name: str) -> Path:
