@@ -9,7 +9,8 @@
 
 --field self_collisions compares choices of env.physics.self_collisions (the robot's
 self-collision pairs) instead, the task's other settings as they are; --field hfield_contacts
-compares the sphere / height-field colliders (MJX's prisms, jaxloco's closest point).
+compares the height-field colliders of spheres and capsules (MJX's prism tests,
+jaxloco's closest points).
 
 raw: a jitted lax.scan of the vmapped env step with uniform random actions (no learning,
 no resets), as bench/throughput.py's raw rate. Each row gives the median over the rounds

@@ -10,7 +10,8 @@ random heights (0.1 m cells, up to 0.1 m high), placed so that the shape's lowes
 between half a radius under and 1.5 radii above the surface. ``shallow`` rows: poses where
 native MuJoCo finds a contact less than a radius deep (the axis or centre above the surface,
 the regime of a standing foot); for each collider, the error of its deepest contact distance
-against native's (percentiles, m) and how often it finds no contact where native has one.
+against native's (percentiles, m), how often it finds no contact where native has one, and the
+cosine between its deepest contact's normal and native's (1st percentile, minimum).
 """
 
 from __future__ import annotations
@@ -27,34 +28,44 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 SHAPES = {"capsule": (0.014, 0.048), "sphere": (0.005, 0.0)}
 
 
-def scene(heights: np.ndarray, shape: str):
+def scene(heights: np.ndarray, radius: float, half_length: float = 0.0, height: float = 0.1,
+          field_quat=(1.0, 0.0, 0.0, 0.0)):
+    """A 1.5 x 1.1 m height field (``heights`` [rows, cols] in [0, 1], scaled to ``height`` m)
+    with its geom at (0.1, -0.2, 0.05) turned by ``field_quat``, and a free sphere (or capsule
+    of ``half_length``)."""
     import mujoco
 
     spec = mujoco.MjSpec()
-    spec.add_hfield(name="t", size=[0.75, 0.55, 0.1, 0.1], nrow=heights.shape[0],
+    spec.add_hfield(name="t", size=[0.75, 0.55, height, 0.1], nrow=heights.shape[0],
                     ncol=heights.shape[1], userdata=heights.astype(np.float32).ravel().tolist())
     spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname="t",
-                            pos=[0.1, -0.2, 0.05])
+                            pos=[0.1, -0.2, 0.05], quat=list(field_quat))
     body = spec.worldbody.add_body(name="shape", pos=[0, 0, 1])
     body.add_freejoint()
-    radius, half = SHAPES[shape]
-    kind = mujoco.mjtGeom.mjGEOM_CAPSULE if half else mujoco.mjtGeom.mjGEOM_SPHERE
-    body.add_geom(type=kind, size=[radius, half, 0])
+    kind = mujoco.mjtGeom.mjGEOM_CAPSULE if half_length else mujoco.mjtGeom.mjGEOM_SPHERE
+    body.add_geom(type=kind, size=[radius, half_length, 0])
     return spec.compile()
 
 
-def poses(model, shape: str, count: int, rng: np.random.Generator) -> np.ndarray:
+def surface_z(model, xy: np.ndarray) -> np.ndarray:
+    """Height of the surface under each (x, y), by a native ray (the free body excluded)."""
     import mujoco
 
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     geom = np.array([-1], np.int32)
+    top = 3.0
+    return np.array([top - mujoco.mj_ray(model, data, np.array([x, y, top]),
+                                         np.array([0.0, 0.0, -1.0]), None, 1, 1, geom)
+                     for x, y in xy])
 
-    def surface(x, y):
-        return 3.0 - mujoco.mj_ray(model, data, np.array([x, y, 3.0]),
-                                   np.array([0.0, 0.0, -1.0]), None, 1, 1, geom)
 
-    radius, half = SHAPES[shape]
+def random_poses(model, radius: float, half_length: float, count: int,
+                 rng: np.random.Generator) -> np.ndarray:
+    """[count, 7] free-joint poses: random position and orientation, the lowest of 9 points
+    along the axis between half a radius under and 1.5 radii above the surface."""
+    import mujoco
+
     out = []
     for _ in range(count):
         x, y = rng.uniform([-0.5, -0.6], [0.7, 0.2])
@@ -63,25 +74,34 @@ def poses(model, shape: str, count: int, rng: np.random.Generator) -> np.ndarray
         mat = np.zeros(9)
         mujoco.mju_quat2Mat(mat, quat)
         axis = mat.reshape(3, 3)[:, 2]
-        t = np.linspace(-half, half, 9)
-        lowest = max(surface(x + s * axis[0], y + s * axis[1]) - s * axis[2] for s in t)
-        out.append([x, y, lowest + rng.uniform(-0.5, 1.5) * radius, *quat])
+        t = np.linspace(-half_length, half_length, 9)
+        ground = surface_z(model, np.column_stack([x + t * axis[0], y + t * axis[1]]))
+        out.append([x, y, np.max(ground - t * axis[2]) + rng.uniform(-0.5, 1.5) * radius,
+                    *quat])
     return np.array(out)
 
 
-def native_depth(model, qpos: np.ndarray) -> np.ndarray:
+def native_deepest(model, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Native MuJoCo's deepest contact at each pose: (distance [N], 1 where there is none;
+    normal [N, 3], from the height field to the shape)."""
     import mujoco
 
     data = mujoco.MjData(model)
-    out = []
+    depth, normal = [], []
     for q in qpos:
         data.qpos[:] = q
         mujoco.mj_forward(model, data)
-        out.append(min((data.contact[i].dist for i in range(data.ncon)), default=1.0))
-    return np.array(out)
+        contacts = [data.contact[i] for i in range(data.ncon)]
+        deepest = min(contacts, key=lambda c: c.dist, default=None)
+        depth.append(1.0 if deepest is None else deepest.dist)
+        # the height field is geom 0, so it is the contact's first geom: normal towards the shape
+        normal.append(np.zeros(3) if deepest is None else deepest.frame[:3].copy())
+    return np.array(depth), np.array(normal)
 
 
-def mjx_depth(model, qpos: np.ndarray, closest: bool) -> np.ndarray:
+def mjx_contacts(model, qpos: np.ndarray, closest: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(dist [N, ncon], normal [N, ncon, 3]) of MJX's collision at each pose ([N, 3] positions
+    or [N, 7] poses), with jaxloco's colliders (``closest``) or MJX's."""
     import jax
     import jax.numpy as jnp
     from mujoco import mjx
@@ -93,10 +113,11 @@ def mjx_depth(model, qpos: np.ndarray, closest: bool) -> np.ndarray:
         d0 = mjx.make_data(mx, impl="jax")
 
         def collide(q):
-            return mjx.collision(mx, mjx.kinematics(mx, d0.replace(qpos=q)))._impl.contact.dist
+            d = d0.replace(qpos=d0.qpos.at[:q.shape[0]].set(q))
+            return mjx.collision(mx, mjx.kinematics(mx, d))._impl.contact
 
-        dist = jax.jit(jax.vmap(collide))(jnp.asarray(qpos, jnp.float32))
-    return np.asarray(dist).min(axis=1)
+        contact = jax.jit(jax.vmap(collide))(jnp.asarray(qpos, jnp.float32))
+    return np.asarray(contact.dist), np.asarray(contact.frame)[:, :, 0]
 
 
 def main() -> int:
@@ -106,21 +127,26 @@ def main() -> int:
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
     rows = []
-    for shape in SHAPES:
+    for shape, (radius, half) in SHAPES.items():
         rng = np.random.default_rng(args.seed)
-        model = scene(rng.uniform(0, 1, (12, 16)), shape)
-        qpos = poses(model, shape, args.poses, rng)
-        native = native_depth(model, qpos)
-        shallow = (native < 0) & (native > -SHAPES[shape][0])
-        row = {"shape": shape, "radius": SHAPES[shape][0], "half_length": SHAPES[shape][1],
+        model = scene(rng.uniform(0, 1, (12, 16)), radius, half)
+        qpos = random_poses(model, radius, half, args.poses, rng)
+        native, native_normal = native_deepest(model, qpos)
+        shallow = (native < 0) & (native > -radius)
+        row = {"shape": shape, "radius": radius, "half_length": half,
                "poses": args.poses, "native_touching": int((native < 0).sum()),
                "shallow": int(shallow.sum())}
         for name, closest in (("closest", True), ("mjx", False)):
-            depth = mjx_depth(model, qpos, closest)
+            dist, normal = mjx_contacts(model, qpos, closest)
+            depth = dist.min(axis=1)
             err = np.abs(depth - native)[shallow]
+            deepest = normal[np.arange(len(qpos)), dist.argmin(axis=1)]
+            found = shallow & (depth < 0)
+            cos = np.sum(deepest * native_normal, axis=1)[found]
             row[name] = {"error_m_p50_p99_max": [float(v) for v in
                                                  np.percentile(err, [50, 99, 100])],
-                         "missed": int((depth[shallow] >= 0).sum())}
+                         "missed": int((depth[shallow] >= 0).sum()),
+                         "normal_cos_p1_min": [float(np.percentile(cos, 1)), float(cos.min())]}
         rows.append(row)
         print(json.dumps(row), flush=True)
     if args.out:

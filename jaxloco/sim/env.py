@@ -312,7 +312,7 @@ class RobotEnv(Env):
     @contextlib.contextmanager
     def physics_scope(self) -> Iterator[None]:
         """What every trace of this env's MJX physics runs under: its matmul precision and
-        its sphere / height-field collider (``PhysicsConfig.hfield_contacts``)."""
+        its height-field colliders (``PhysicsConfig.hfield_contacts``)."""
         physics = self.config.physics
         with precision.scope(physics.matmul_precision), \
                 hfield_contact.use(physics.hfield_contacts == "closest"):

@@ -13,13 +13,13 @@ split along its (0, 0)-(1, 1) diagonal):
 
 - ``sphere_hfield``: the closest point to the centre (projection onto the triangle's plane
   where it falls inside, else the nearest point of its edges); the deepest contact, and the
-  deepest one whose normal is more than ~8 degrees from it (the second face at a concave
-  corner, such as a stair's tread and riser; inactive, distance 1, where there is none):
-  2 contacts per sphere.
+  deepest one on a triangle whose normal, and whose contact normal, are more than ~8 degrees
+  from the first's (the second face at a corner, such as a stair's tread and riser; inactive,
+  distance 1, where there is none): 2 contacts per sphere.
 - ``capsule_hfield``: that deepest contact for the sphere at each end of the capsule (the two
   contacts a capsule lying on a plane has in MuJoCo), and that of the sphere at the axis
-  point nearest a triangle edge where it is deeper than both (a stair nose or ridge under
-  the middle): 3 contacts per capsule.
+  point nearest a triangle edge where it is deeper than both, or touches more than a radius
+  from both (a stair nose or ridge under the middle): 3 contacts per capsule.
 
 A point under the surface (a penetration deeper than the radius) is pushed out through the
 nearest surface point, where MJX's convex test against one prism may use the prism's side
@@ -141,9 +141,13 @@ def _sphere_hfield(h, s, subgrid_size: tuple[int, int]):
     radius = s.size[0]
     centre = h.mat.T @ (s.pos - h.pos)
     tris = _triangles(h, centre, radius, subgrid_size)
-    dist, normal, closest = _point_contacts(centre, radius, tris, _up(tris))
+    up = _up(tris)
+    dist, normal, closest = _point_contacts(centre, radius, tris, up)
     first = jnp.argmin(dist)
-    other = (jnp.sum(normal * normal[first], axis=-1) < SECOND_NORMAL_COS) & jnp.isfinite(dist)
+    # Another face: both the contact normal and the triangle's own normal differ (on a flat
+    # field the neighbouring triangle's nearest point is its edge, with a tilted normal).
+    other = ((jnp.sum(normal * normal[first], axis=-1) < SECOND_NORMAL_COS)
+             & (jnp.sum(up * up[first], axis=-1) < SECOND_NORMAL_COS) & jnp.isfinite(dist))
     second = jnp.argmin(jnp.where(other, dist, jnp.inf))
     idx = jnp.array([first, second])
     dist = jnp.where(jnp.array([True, jnp.any(other)]), dist[idx], 1.0)
@@ -162,9 +166,12 @@ def sphere_hfield(h, s, subgrid_size: tuple[int, int]):
 def _capsule_hfield(h, cap, subgrid_size: tuple[int, int]):
     """Contacts (dist [3], pos [3, 3], normal [3, 3]) of capsule ``cap`` with height field ``h``:
     the deepest contact of each end's sphere (as a capsule on a plane has, in MuJoCo), and
-    and that of the sphere at the axis point nearest a triangle edge, where it is deeper than
-    both (a stair nose or a ridge under the middle of the capsule; inactive, distance 1,
-    otherwise). Every contact is that of a sphere inside the capsule, so none is spurious."""
+    that of the sphere at the axis point nearest a triangle edge, where it is deeper than both
+    or touches more than a radius from both (a stair nose or a ridge under the middle of the
+    capsule; inactive, distance 1, otherwise). Every contact is that of a sphere inside the capsule. The middle
+    point is the axis point nearest any triangle edge, so where the capsule is closer to an
+    edge near one end, a second support under its middle is not found (measured against
+    native MuJoCo's deepest contact only: bench/hfield_contacts.py)."""
     radius, half = cap.size[0], cap.size[1]
     centre = h.mat.T @ (cap.pos - h.pos)
     axis = h.mat.T @ cap.mat[:, 2]
@@ -188,7 +195,10 @@ def _capsule_hfield(h, cap, subgrid_size: tuple[int, int]):
     dist, normal, closest = _point_contacts(middle, radius, tris, up)
     j = jnp.argmin(dist)
     mid_dist, mid_normal = dist[j], normal[j]
-    mid_active = mid_dist < jnp.min(end_dist) - 1e-4
+    # deeper than both ends, or a support of its own (a nose under the middle, more than a
+    # radius from either end) from its first touch rather than once it is the deepest
+    apart = jnp.all(jnp.linalg.norm(ends - middle, axis=-1) > radius)
+    mid_active = (mid_dist < jnp.min(end_dist) - 1e-4) | ((mid_dist < 0) & apart)
     mid_pos = (closest[j] + middle - mid_normal * radius) * 0.5
     return _to_world(h, jnp.append(end_dist, jnp.where(mid_active, mid_dist, 1.0)),
                      jnp.concatenate([end_pos, mid_pos[None]]),
