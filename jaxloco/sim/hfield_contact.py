@@ -131,6 +131,12 @@ def _point_contacts(centre: jax.Array, radius: jax.Array, tris: jax.Array, up: j
     return dist, normal, closest
 
 
+def _midpoint(surface: jax.Array, centre: jax.Array, normal: jax.Array,
+              radius: jax.Array) -> jax.Array:
+    """A contact's position: halfway between the surface point and the sphere's nearest point."""
+    return (surface + centre - normal * radius) * 0.5
+
+
 def _to_world(h, dist, pos, normal):
     return (dist, jax.vmap(lambda p: h.mat @ p + h.pos)(pos),
             jax.vmap(lambda n: h.mat @ n)(normal))
@@ -152,7 +158,7 @@ def _sphere_hfield(h, s, subgrid_size: tuple[int, int]):
     idx = jnp.array([first, second])
     dist = jnp.where(jnp.array([True, jnp.any(other)]), dist[idx], 1.0)
     normal = normal[idx]
-    pos = (closest[idx] + centre - normal * radius) * 0.5
+    pos = _midpoint(closest[idx], centre, normal, radius)
     return _to_world(h, dist, pos, normal)
 
 
@@ -183,7 +189,7 @@ def _capsule_hfield(h, cap, subgrid_size: tuple[int, int]):
     deepest = jnp.argmin(dist, axis=1)
     end_dist = jnp.take_along_axis(dist, deepest[:, None], 1)[:, 0]
     end_normal = normal[jnp.arange(2), deepest]
-    end_pos = (closest[jnp.arange(2), deepest] + ends - end_normal * radius) * 0.5
+    end_pos = _midpoint(closest[jnp.arange(2), deepest], ends, end_normal, radius)
 
     edges = jnp.stack([tris, jnp.roll(tris, -1, axis=1)], axis=2).reshape(-1, 2, 3)
     on_axis, on_edge = jax.vmap(mjx_math.closest_segment_to_segment_points,
@@ -199,7 +205,7 @@ def _capsule_hfield(h, cap, subgrid_size: tuple[int, int]):
     # radius from either end) from its first touch rather than once it is the deepest
     apart = jnp.all(jnp.linalg.norm(ends - middle, axis=-1) > radius)
     mid_active = (mid_dist < jnp.min(end_dist) - 1e-4) | ((mid_dist < 0) & apart)
-    mid_pos = (closest[j] + middle - mid_normal * radius) * 0.5
+    mid_pos = _midpoint(closest[j], middle, mid_normal, radius)
     return _to_world(h, jnp.append(end_dist, jnp.where(mid_active, mid_dist, 1.0)),
                      jnp.concatenate([end_pos, mid_pos[None]]),
                      jnp.concatenate([end_normal, mid_normal[None]]))
