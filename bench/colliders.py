@@ -26,6 +26,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bench._out import write_json  # noqa: E402  (after the path)
 
 
 def main() -> int:
@@ -82,9 +83,7 @@ def main() -> int:
     for row in rows:
         row["over_first"] = row["raw_env_steps_per_s"] / rows[0]["raw_env_steps_per_s"]
         print(json.dumps(row), flush=True)
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(rows, indent=2))
+    write_json(args.out, rows)
     return 0
 
 

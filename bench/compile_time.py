@@ -31,6 +31,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bench._out import write_json  # noqa: E402  (after the path)
 
 
 def _compile(fn, *args, options: dict | None = None) -> tuple[object, dict]:
@@ -159,10 +160,8 @@ def main() -> int:
         result["learner_share"] = parts["update"]["run_s"] / split
         if "env_step" in parts:
             result["rollout_over_env_step"] = parts["rollout"]["run_s"] / parts["env_step"]["run_s"]
-    text = json.dumps(result, indent=1)
-    print(text)
-    if args.out:
-        args.out.write_text(text + "\n")
+    print(json.dumps(result, indent=1))
+    write_json(args.out, result, indent=1)
     return 0
 
 

@@ -43,6 +43,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bench._out import write_json  # noqa: E402  (after the path)
 
 from jaxloco.robots import g1  # noqa: E402  (after the path: the script runs from anywhere)
 
@@ -349,9 +350,7 @@ def main() -> int:
     print(json.dumps({"fitted_quality_unrounded": result["fitted"]["quality_unrounded"]}))
     print(json.dumps({"numpy_vs_mujoco_max_abs_m":
                       result["current"]["numpy_vs_mujoco_max_abs_m"]}))
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(result, indent=1) + "\n")
+    write_json(args.out, result, indent=1)
     return 0
 
 

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bench._out import write_json  # noqa: E402  (after the path)
 
 SHAPES = {"capsule": (0.014, 0.048), "sphere": (0.005, 0.0)}
 
@@ -149,9 +150,7 @@ def main() -> int:
                          "normal_cos_p1_min": [float(np.percentile(cos, 1)), float(cos.min())]}
         rows.append(row)
         print(json.dumps(row), flush=True)
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(rows, indent=2))
+    write_json(args.out, rows)
     return 0
 
 

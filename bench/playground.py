@@ -34,6 +34,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bench._out import write_json  # noqa: E402  (after the path)
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from throughput import raw_rate, train_rate  # noqa: E402
@@ -147,8 +148,7 @@ def main() -> int:
                                     / row["playground_train_env_steps_per_s"])
     row["raw_over_playground"] = row["raw_env_steps_per_s"] / row["playground_raw"]
     print(json.dumps(row), flush=True)
-    if args.out:
-        args.out.write_text(json.dumps(row, indent=2))
+    write_json(args.out, row)
     return 0
 
 

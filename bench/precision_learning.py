@@ -21,6 +21,7 @@ import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bench._out import write_json  # noqa: E402  (after the path)
 
 KEYS = ("episode/fall_rate", "episode/length_s", "episode/return", "rollout/lin_vel_error",
         "rollout/ang_vel_error", "rollout/terrain_level", "train/kl", "train/action_std")
@@ -69,8 +70,7 @@ def main() -> int:
                "milestones": summary["milestones"], f"last_{len(tail)}_iterations": last}
         print(json.dumps(row), flush=True)
         results.append(row)
-    if args.out:
-        args.out.write_text(json.dumps(results, indent=1) + "\n")
+    write_json(args.out, results, indent=1)
     return 0
 
 

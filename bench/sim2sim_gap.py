@@ -32,6 +32,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bench._out import write_json  # noqa: E402  (after the path)
 
 PARTS = ("integrator", "solver", "joint_friction", "self_collision")
 VARIANTS = ("stock", *PARTS, "integrator+joint_friction+self_collision", "all")
@@ -196,8 +197,7 @@ def main() -> int:
               "train_physics": meta.get("physics") or "the task's defaults",
               "train_set": args.train_set, "commands": commands, "episodes": args.episodes,
               "seed": args.seed, "device": "cpu (native MuJoCo)", "rows": rows}
-    if args.out:
-        args.out.write_text(json.dumps(result, indent=1))
+    write_json(args.out, result, indent=1)
     return 0
 
 

@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bench._out import write_json  # noqa: E402  (after the path)
 
 
 def scene(robot, step_height: float, sets: str):
@@ -99,9 +100,7 @@ def main() -> int:
                "seconds": seconds, "per_command": report["per_command"]}
         rows.append(row)
         print(json.dumps(row), flush=True)
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps({"policy": str(args.policy), "rows": rows}, indent=2))
+    write_json(args.out, {"policy": str(args.policy), "rows": rows})
     return 0
 
 

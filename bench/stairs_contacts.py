@@ -16,6 +16,7 @@ from collections import Counter
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bench._out import write_json  # noqa: E402  (after the path)
 
 
 def main() -> int:
@@ -33,7 +34,7 @@ def main() -> int:
     import numpy as np
 
     from jaxloco.deployment.numpy_policy import NumpyPolicy
-    from jaxloco.evaluation.sim2sim import _quat_to_mat, evaluate_stairs, stairs_model
+    from jaxloco.evaluation.sim2sim import evaluate_stairs, rotation_matrix, stairs_model
 
     policy = NumpyPolicy.load(args.policy)
     commands = np.array([[v, 0.0, 0.0] for v in args.speeds])
@@ -46,7 +47,7 @@ def main() -> int:
         def log(sim) -> bool:
             """Count one control step's stair contacts; end the episode once tilted."""
             d = sim.data
-            if _quat_to_mat(d.qpos[3:7])[2, 2] < np.cos(0.4):
+            if rotation_matrix(d.qpos[3:7])[2, 2] < np.cos(0.4):
                 return True
             upright[0] += 1
             touching = set()
@@ -77,10 +78,8 @@ def main() -> int:
                "shin_share_within_0.25m": float(np.mean(z <= 0.25)) if len(z) else None}
         rows.append(row)
         print(json.dumps(row), flush=True)
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps({"policy": str(args.policy), "episodes": args.episodes,
-                                        "speeds": args.speeds, "rows": rows}, indent=2))
+    write_json(args.out, {"policy": str(args.policy), "episodes": args.episodes,
+                          "speeds": args.speeds, "rows": rows})
     return 0
 
 

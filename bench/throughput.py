@@ -29,6 +29,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bench._out import write_json  # noqa: E402  (after the path)
 
 
 def random_steps(env, num_envs: int, steps: int):
@@ -171,8 +172,7 @@ def main() -> int:
             row["scaling_efficiency"] = row["train_env_steps_per_s"] / (d * per_device)
         print(json.dumps(row), flush=True)
         results.append(row)
-    if args.out:
-        args.out.write_text(json.dumps(results, indent=2))
+    write_json(args.out, results)
     return 0
 
 

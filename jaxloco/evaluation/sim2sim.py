@@ -64,7 +64,8 @@ def native_model(robot: str, terrain: Terrain | None = None) -> mujoco.MjModel:
     return spec.compile()
 
 
-def _quat_to_mat(q: np.ndarray) -> np.ndarray:
+def rotation_matrix(q: np.ndarray) -> np.ndarray:
+    """The 3 x 3 rotation of a MuJoCo quaternion (w, x, y, z), in numpy."""
     m = np.zeros(9)
     mujoco.mju_quat2Mat(m, q)
     return m.reshape(3, 3)
@@ -144,7 +145,7 @@ class NativeRobot:
         gravity in the base frame, joint positions relative to the default pose, joint
         velocities, the last action."""
         d = self.data
-        rot = _quat_to_mat(d.qpos[3:7])
+        rot = rotation_matrix(d.qpos[3:7])
         return {
             "base_lin_vel": rot.T @ d.qvel[0:3],
             "base_ang_vel": d.qvel[3:6].copy(),
@@ -157,7 +158,7 @@ class NativeRobot:
     def observation(self, command: np.ndarray) -> np.ndarray:
         """The policy observation, in ``policy.obs_layout`` order, from the native state."""
         d = self.data
-        rot = _quat_to_mat(d.qpos[3:7])
+        rot = rotation_matrix(d.qpos[3:7])
         parts = {**self.proprioception(), "command": np.asarray(command, float)}
         scan = self.policy.meta.get("height_scan")
         if scan is not None:  # yaw-aligned grid around the base, read off the native scene
@@ -185,7 +186,7 @@ class NativeRobot:
         tracking errors read, as Isaac Lab's root_lin_vel_w): v + w x (com - origin)."""
         d = self.data
         mujoco.mj_kinematics(self.model, d)  # mj_step leaves the poses one substep old
-        w = _quat_to_mat(d.qpos[3:7]) @ d.qvel[3:6]
+        w = rotation_matrix(d.qpos[3:7]) @ d.qvel[3:6]
         return d.qvel[0:3] + np.cross(w, d.xipos[self.base] - d.xpos[self.base])
 
 
@@ -237,7 +238,7 @@ def evaluate_native(policy: NumpyPolicy, commands: np.ndarray, episodes_per_comm
             if not np.all(np.isfinite(d.qpos)):
                 acc["fell"][e] = 1.0
                 break
-            rot = _quat_to_mat(d.qpos[3:7])
+            rot = rotation_matrix(d.qpos[3:7])
             yaw = np.arctan2(rot[1, 0], rot[0, 0])
             c, s = np.cos(-yaw), np.sin(-yaw)
             v = sim.com_velocity()
@@ -308,7 +309,7 @@ def evaluate_stairs(policy: NumpyPolicy, step_height: float, commands: np.ndarra
                     traj.append(d.qpos.copy())
                 ground = sim.ground(d.qpos[None, :2])[0]
                 climbed = max(climbed, ground)
-                rot = _quat_to_mat(d.qpos[3:7])
+                rot = rotation_matrix(d.qpos[3:7])
                 if (not np.all(np.isfinite(d.qpos)) or d.qpos[2] - ground < term["min_base_height"]
                         or -rot[2, 2] > -np.cos(term["max_tilt"]) or sim.torso_on_ground()):
                     outcome["falls"] += 1
