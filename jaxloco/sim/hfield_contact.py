@@ -53,15 +53,21 @@ SECOND_NORMAL_COS = 0.99
 the deepest one's."""
 
 
+def _inside(p: jax.Array, a: jax.Array, b: jax.Array, c: jax.Array,
+            axis: jax.Array) -> jax.Array:
+    """Whether p, seen along ``axis``, lies in triangle abc (counter-clockwise about ``axis``)."""
+    return ((jnp.dot(jnp.cross(b - a, p - a), axis) >= 0)
+            & (jnp.dot(jnp.cross(c - b, p - b), axis) >= 0)
+            & (jnp.dot(jnp.cross(a - c, p - c), axis) >= 0))
+
+
 def closest_point_on_triangle(p: jax.Array, a: jax.Array, b: jax.Array,
                               c: jax.Array) -> jax.Array:
     """The point of triangle abc closest to p (all 3-vectors)."""
     n = jnp.cross(b - a, c - a)
     n = n / jnp.maximum(jnp.linalg.norm(n), 1e-12)
     proj = p - jnp.dot(p - a, n) * n
-    inside = ((jnp.dot(jnp.cross(b - a, proj - a), n) >= 0)
-              & (jnp.dot(jnp.cross(c - b, proj - b), n) >= 0)
-              & (jnp.dot(jnp.cross(a - c, proj - c), n) >= 0))
+    inside = _inside(proj, a, b, c, n)
     starts, ends = jnp.stack([a, b, c]), jnp.stack([b, c, a])
     on_edges = jax.vmap(mjx_math.closest_segment_point, in_axes=(0, 0, None))(starts, ends, p)
     nearest = on_edges[jnp.argmin(jnp.linalg.norm(on_edges - p, axis=-1))]
@@ -70,9 +76,7 @@ def closest_point_on_triangle(p: jax.Array, a: jax.Array, b: jax.Array,
 
 def _covers(p: jax.Array, a: jax.Array, b: jax.Array, c: jax.Array) -> jax.Array:
     """Whether p's (x, y) lies in the (x, y) projection of the counter-clockwise triangle abc."""
-    def side(u, v):
-        return (v[0] - u[0]) * (p[1] - u[1]) - (v[1] - u[1]) * (p[0] - u[0]) >= 0
-    return side(a, b) & side(b, c) & side(c, a)
+    return _inside(p, a, b, c, jnp.array([0.0, 0.0, 1.0], p.dtype))
 
 
 def _triangles(h, centre: jax.Array, rbound: jax.Array,
