@@ -4,7 +4,7 @@ Defaults are the full GPU settings; without a GPU, train.py says so and switches
 preset that finishes on a CPU in minutes (--preset gpu|cpu forces either).
 
 A new run writes to a new runs/ENV-TIME (or --run-dir, which must be empty unless
---overwrite). --resume RUN_DIR continues a run from its newest good checkpoint; on a resume
+--overwrite); --init-from POLICY starts its actor from a trained policy file (fine-tuning). --resume RUN_DIR continues a run from its newest good checkpoint; on a resume
 only the iteration budget, time limit, checkpointing and device count may change. A bad
 value, a taken run directory or a run that cannot be resumed is one "error:" line on stderr
 and exit code 2, with nothing written.
@@ -34,6 +34,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="empty --run-dir first (it must not be in use by another process)")
     parser.add_argument("--resume", type=Path, metavar="RUN_DIR",
                         help="continue a run from its newest good checkpoint")
+    parser.add_argument("--init-from", metavar="POLICY",
+                        help="fine-tune: start the actor and its observation normaliser from a "
+                        "policy file (run.init_from; the critic starts fresh, see "
+                        "ppo.critic_warmup_iterations)")
     parser.add_argument("--devices", type=int, default=None,
                         help="train data-parallel on N devices (0: all devices of all hosts)")
     parser.add_argument("--distributed", action="store_true",
@@ -44,6 +48,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.resume and (args.run_dir or args.overwrite):
         parser.error("--resume continues its own directory: drop --run-dir / --overwrite")
+    if args.resume and args.init_from:
+        parser.error("--resume continues from the run's own checkpoint: drop --init-from")
 
     import jax
 
@@ -53,6 +59,8 @@ def main(argv: list[str] | None = None) -> int:
         initialize_distributed()
     if args.devices is not None:
         args.overrides = [*args.overrides, f"run.devices={args.devices}"]
+    if args.init_from:
+        args.overrides = [*args.overrides, f"run.init_from={args.init_from}"]
 
     # Import-time notes (mujoco.mjx prints some) go to stderr: stdout is the config or summary.
     with contextlib.redirect_stdout(sys.stderr):
@@ -88,8 +96,9 @@ def main(argv: list[str] | None = None) -> int:
     except refusals as err:
         return _refuse(err)
     if args.print_config:
-        try:  # what training would refuse (collider sets, walker files) is refused here too
-            experiment.build_env(cfglib.validate(config))  # under a second: no compile
+        try:  # what training would refuse (collider sets, walker or init files) is refused
+            # here too, in under a second: nothing compiles
+            experiment.initial_policy(config, experiment.build_env(cfglib.validate(config)))
         except refusals as err:
             return _refuse(err)
         print(cfglib.dumps(config))

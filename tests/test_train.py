@@ -275,3 +275,53 @@ def test_lean_run_resumes(tmp_path):
     assert summary["iterations"] == 4
     assert [r["iteration"] for r in _rows(run_dir)] == [1, 2, 3, 4]
     assert NumpyPolicy.load(run_dir / "policy.npz").meta["iteration"] == 4
+
+
+def test_init_from_starts_the_actor_and_warms_the_critic(straight_run, tmp_path):
+    """run.init_from puts a policy file's actor, action std and observation normaliser into
+    a fresh run; during ppo.critic_warmup_iterations only the critic moves, then the actor
+    learns too. Checked on the run's own checkpoints (iterations 2 and 4)."""
+    from jaxloco.learning.ppo import make_train
+    from jaxloco.running.checkpoint import Checkpointer
+
+    source = NumpyPolicy.load(straight_run[0] / "policy.npz")
+    config = tiny_config(f"run.init_from={straight_run[0] / 'policy.npz'}",
+                         "ppo.critic_warmup_iterations=2", "run.seed=5")
+    run_dir = tmp_path / "tuned"
+    experiment.run(config, run_dir, quiet=True)
+    trainer = make_train(config.ppo, experiment.build_env(config))
+    target = jax.eval_shape(trainer.init, jax.random.PRNGKey(0))
+    target = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), target)
+    fresh = jax.jit(trainer.init)(jax.random.PRNGKey(5))
+    ckpt = Checkpointer(run_dir)
+    warm, last = ckpt.restore(target, step=2), ckpt.restore(target, step=4)
+    ckpt.close()
+    for (w, b), layer in zip(source.weights, warm.params["actor"]):  # frozen in the warm-up
+        np.testing.assert_array_equal(layer["w"], w)
+        np.testing.assert_array_equal(layer["b"], b)
+    with np.load(straight_run[0] / "policy.npz") as f:
+        np.testing.assert_array_equal(warm.params["log_std"], f["log_std"])
+    assert warm.lr == np.float32(config.ppo.learning_rate)  # the adaptive schedule waits too
+    moved = lambda a, b: max(float(jnp.max(jnp.abs(x - y)))
+                             for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+    assert moved(warm.params["critic"], fresh.params["critic"]) > 0  # the critic learned
+    assert moved(last.params["actor"], warm.params["actor"]) > 0  # then the actor did
+    # the normaliser went on from the file's statistics, counting its env steps
+    steps = 2 * trainer.steps_per_iteration
+    assert float(warm.policy_norm.count) == source.meta["env_steps"] + steps
+    np.testing.assert_allclose(warm.policy_norm.mean, source.obs_mean, atol=0.5)
+    assert experiment.load_config(run_dir).run.init_from == str(straight_run[0] / "policy.npz")
+
+
+def test_init_from_refuses_another_robot_before_writing(tmp_path):
+    """A policy file of another robot, observation or actor size is one ConfigError line,
+    raised before the run directory gets anything."""
+    config = tiny_config("run.init_from=policies/g1_flat.npz")
+    with pytest.raises(cfglib.ConfigError, match=r"run.init_from = 'policies/g1_flat.npz': "
+                       r"the file's policy drives the g1, this env the h1"):
+        experiment.run(config, tmp_path / "x", quiet=True)
+    assert not (tmp_path / "x").exists() or not any((tmp_path / "x").iterdir())
+    config = tiny_config("run.init_from=policies/h1_flat.npz")  # (512, 256, 128) actor
+    with pytest.raises(cfglib.ConfigError, match=r"its actor has hidden layers \(512, 256, "
+                       r"128\), this run's ppo.actor_hidden is \(32, 16\)"):
+        experiment.run(config, tmp_path / "y", quiet=True)

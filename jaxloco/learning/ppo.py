@@ -74,6 +74,11 @@ class PPOConfig:
     """Matmul precision of the actor and critic, in the rollout and the updates
     (``jaxloco.precision``): "" follows the global JAX setting, "highest" is full float32,
     "tensorfloat32" is TF32 on NVIDIA GPUs. The env's physics has its own setting."""
+    critic_warmup_iterations: int = 0
+    """Iterations at the start of a run in which only the critic learns: the actor, its
+    action std and the learning rate stay as they are. For a run whose actor starts from a
+    trained policy (``run.init_from``) and whose critic starts from scratch, so that the
+    first policy updates follow a critic that already knows that policy's values."""
     desynchronize: bool = True
     """Start the envs at random points of their first episode (if the env can), so that
     they do not all time out in the same step (rsl_rl: init_at_random_ep_len)."""
@@ -99,7 +104,7 @@ class PPOConfig:
         for name in ("gamma", "gae_lambda"):
             if not 0 <= getattr(self, name) <= 1:
                 raise FieldError(name, getattr(self, name), "a number in [0, 1]")
-        for name in ("entropy_coef", "value_coef", "reset_capacity"):
+        for name in ("entropy_coef", "value_coef", "reset_capacity", "critic_warmup_iterations"):
             if getattr(self, name) < 0:
                 raise FieldError(name, getattr(self, name), "a number >= 0")
         for name in ("actor_hidden", "critic_hidden"):
@@ -396,6 +401,8 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
                             (traj, adv, ret))
         old_log_std = ts.params["log_std"]
         grad_fn = jax.grad(loss_fn, has_aux=True)
+        warmup = cfg.critic_warmup_iterations  # 0 leaves the graph as it was without it
+        learn_actor = ts.iteration >= warmup
 
         def minibatch_step(carry, mb):
             params, opt_state, lr = carry
@@ -405,8 +412,13 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
             # own forward pass, before this step) sets the size of this minibatch's step.
             kl = pmean(jnp.mean(nn.gaussian_kl(tr.mean, old_log_std, mean, params["log_std"])))
             if cfg.schedule == "adaptive":
-                lr = losses.adaptive_lr(lr, kl, cfg.desired_kl)
+                adapted = losses.adaptive_lr(lr, kl, cfg.desired_kl)
+                lr = jnp.where(learn_actor, adapted, lr) if warmup else adapted
             grads = pmean(grads)
+            if warmup:  # the critic alone learns: zero gradients leave Adam's step at 0
+                keep = learn_actor.astype(jnp.float32)
+                grads = dict(grads, actor=jax.tree.map(lambda g: g * keep, grads["actor"]),
+                             log_std=grads["log_std"] * keep)
             updates, opt_state = optimizer.update(grads, opt_state, params)
             params = jax.tree.map(lambda p, u: p - lr * u, params, updates)
             stats = dict(stats, kl=kl, grad_norm=optax.global_norm(grads))
@@ -420,8 +432,12 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
             shuffled = jax.tree.map(lambda x: x[rows], flat)
             return jax.lax.scan(minibatch_step, carry, shuffled)
 
+        opt_state = ts.opt_state
+        if warmup:  # the actor's first step after the warm-up is a fresh Adam's first step
+            opt_state = jax.tree.map(lambda new, old: jnp.where(ts.iteration == warmup, new, old),
+                                     optimizer.init(ts.params), opt_state)
         (params, opt_state, lr), stats = jax.lax.scan(
-            epoch, (ts.params, ts.opt_state, ts.lr), jax.random.split(rng, cfg.num_epochs))
+            epoch, (ts.params, opt_state, ts.lr), jax.random.split(rng, cfg.num_epochs))
         return params, opt_state, lr, jax.tree.map(jnp.mean, stats)
 
     def iteration(ts: TrainState) -> tuple[TrainState, dict[str, jax.Array]]:

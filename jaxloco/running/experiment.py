@@ -20,7 +20,7 @@ from jaxloco import config as cfglib
 from jaxloco.config import FieldError
 from jaxloco.deployment.export import export_policy
 from jaxloco.learning.ppo import PPOConfig, make_train
-from jaxloco.running import loop, rundir
+from jaxloco.running import loop, rundir, warm_start
 from jaxloco.running import resume as resuming
 from jaxloco.running.checkpoint import CheckpointError, Checkpointer, lean_state, saved_steps
 from jaxloco.running.loop import TrainingDiverged  # noqa: F401  (train.py catches it here)
@@ -41,6 +41,12 @@ class RunConfig:
     """Stop (with a checkpoint) after this much training wall-clock; 0 means no limit."""
     devices: int = 1
     """Devices to train on, data-parallel (0: every device of every host)."""
+    init_from: str = ""
+    """A policy file (``policy.npz``) whose actor, action std and observation normaliser start
+    this run instead of fresh ones: fine-tuning a trained policy on changed physics, rewards
+    or randomisation (``jaxloco.running.warm_start``; the critic starts fresh, see
+    ``ppo.critic_warmup_iterations``). "" starts from scratch. Read when the run starts; a
+    resume continues from the run's own checkpoint."""
     checkpoint_envs: bool = True
     """Checkpoints hold every env's physics state (exact resume; ~100 kB per env). false:
     only the learner and each env's curriculum state (terrain level and type, command
@@ -100,6 +106,14 @@ def build_env(config: ExperimentConfig):
         return get_task(config.env_name).make(config.env)
     except ValueError as err:
         raise cfglib.ConfigError(f"env {config.env_name}: {err}") from None
+
+
+def initial_policy(config: ExperimentConfig, env: Any) -> tuple[Any, Any] | None:
+    """(policy, log_std) of ``run.init_from``, checked against the env and the actor's size
+    (ConfigError on a mismatch), or None without one."""
+    if not config.run.init_from:
+        return None
+    return warm_start.load(config.run.init_from, env, config.ppo.actor_hidden)
 
 
 def default_config(env_name: str) -> ExperimentConfig:
@@ -186,11 +200,12 @@ def run(config: ExperimentConfig, run_dir: str | Path | None = None, resume: boo
     if run_dir is not None and jax.process_index() == 0:  # before minutes of env building
         rundir.check(run_dir, fresh=not resume, overwrite=overwrite)
     env = build_env(config)
+    start = None if resume else initial_policy(config, env)
     trainer = make_train(config.ppo, env, device_mesh(config))
     run_dir = Path(run_dir) if run_dir is not None else rundir.new_run_dir(config.env_name)
     with rundir.claim(run_dir, fresh=not resume, overwrite=overwrite,
                       primary=jax.process_index() == 0):
-        return _train(config, run_dir, env, trainer, history, quiet, on_call)
+        return _train(config, run_dir, env, trainer, history, quiet, on_call, start)
 
 
 def _check_resume(config: ExperimentConfig, run_dir: str | Path | None
@@ -209,15 +224,20 @@ def _check_resume(config: ExperimentConfig, run_dir: str | Path | None
 
 def _train(config: ExperimentConfig, run_dir: Path, env: Any, trainer: Any,
            history: tuple[list, dict] | None, quiet: bool,
-           on_call: Callable[[int, dict[str, float]], None] | None) -> dict[str, Any]:
+           on_call: Callable[[int, dict[str, float]], None] | None,
+           start: tuple[Any, Any] | None = None) -> dict[str, Any]:
     """``run``'s steps inside the claimed run directory. history: (earlier resumes, this
-    resume's changes) of a resume, None for a fresh run."""
+    resume's changes) of a resume, None for a fresh run. start: (policy, log_std) of
+    ``run.init_from`` (``warm_start.load``), or None."""
     lean = not config.run.checkpoint_envs
     per_iter = trainer.steps_per_iteration
     ckpt = Checkpointer(run_dir, keep=config.run.keep_checkpoints)
     try:
         compile_start = time.time()
-        state = trainer.place(jax.jit(trainer.init)(jax.random.PRNGKey(config.run.seed)))
+        state = jax.jit(trainer.init)(jax.random.PRNGKey(config.run.seed))
+        if start is not None:
+            state = warm_start.apply(state, *start, config.ppo.normalize_observations)
+        state = trainer.place(state)
         if trainer.mesh is None:  # committed to its device, as a restored state is: one
             state = jax.device_put(state, jax.devices()[0])  # program (and cache entry) for both
         if history is not None:
