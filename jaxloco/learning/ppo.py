@@ -76,9 +76,10 @@ class PPOConfig:
     "tensorfloat32" is TF32 on NVIDIA GPUs. The env's physics has its own setting."""
     critic_warmup_iterations: int = 0
     """Iterations at the start of a run in which only the critic learns: the actor, its
-    action std and the learning rate stay as they are. For a run whose actor starts from a
-    trained policy (``run.init_from``) and whose critic starts from scratch, so that the
-    first policy updates follow a critic that already knows that policy's values."""
+    action std and the learning rate stay as they are, while Adam's moments of the actor's
+    gradients warm up. For a run whose actor starts from a trained policy (``run.init_from``)
+    and whose critic starts from scratch, so that the first policy updates follow a critic
+    that already knows that policy's values, with steps of a running Adam's size."""
     desynchronize: bool = True
     """Start the envs at random points of their first episode (if the env can), so that
     they do not all time out in the same step (rsl_rl: init_at_random_ep_len)."""
@@ -415,11 +416,14 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
                 adapted = losses.adaptive_lr(lr, kl, cfg.desired_kl)
                 lr = jnp.where(learn_actor, adapted, lr) if warmup else adapted
             grads = pmean(grads)
-            if warmup:  # the critic alone learns: zero gradients leave Adam's step at 0
-                keep = learn_actor.astype(jnp.float32)
-                grads = dict(grads, actor=jax.tree.map(lambda g: g * keep, grads["actor"]),
-                             log_std=grads["log_std"] * keep)
             updates, opt_state = optimizer.update(grads, opt_state, params)
+            if warmup:
+                # The critic alone moves. Adam still sees the actor's gradients, so that its
+                # moments are warm when the actor joins: a fresh Adam's first step is the
+                # learning rate on every weight at once, enough to wreck a trained policy.
+                keep = learn_actor.astype(jnp.float32)
+                updates = dict(updates, log_std=updates["log_std"] * keep,
+                               actor=jax.tree.map(lambda u: u * keep, updates["actor"]))
             params = jax.tree.map(lambda p, u: p - lr * u, params, updates)
             stats = dict(stats, kl=kl, grad_norm=optax.global_norm(grads))
             return (params, opt_state, lr), stats
@@ -432,12 +436,8 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
             shuffled = jax.tree.map(lambda x: x[rows], flat)
             return jax.lax.scan(minibatch_step, carry, shuffled)
 
-        opt_state = ts.opt_state
-        if warmup:  # the actor's first step after the warm-up is a fresh Adam's first step
-            opt_state = jax.tree.map(lambda new, old: jnp.where(ts.iteration == warmup, new, old),
-                                     optimizer.init(ts.params), opt_state)
         (params, opt_state, lr), stats = jax.lax.scan(
-            epoch, (ts.params, opt_state, ts.lr), jax.random.split(rng, cfg.num_epochs))
+            epoch, (ts.params, ts.opt_state, ts.lr), jax.random.split(rng, cfg.num_epochs))
         return params, opt_state, lr, jax.tree.map(jnp.mean, stats)
 
     def iteration(ts: TrainState) -> tuple[TrainState, dict[str, jax.Array]]:
