@@ -5,7 +5,7 @@ actor's weights, its action std and the observation normaliser. The critic and t
 optimiser start fresh, since a policy file does not hold them; ``ppo.critic_warmup_iterations``
 lets the new critic learn the policy's values before the actor moves. The env the run
 trains on may differ from the file's in anything but what the network reads and writes:
-the robot, the observation layout and the action size must match, which ``check`` says
+the robot, the observation layout and the action size must match, which ``load`` checks
 before the run writes anything.
 """
 
@@ -73,4 +73,3 @@ def apply(state: Any, policy: NumpyPolicy, log_std: np.ndarray, normalize: bool)
                                          var=jnp.asarray(policy.obs_var))
         state = state.replace(policy_norm=norm)
     return state
-
