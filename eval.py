@@ -88,13 +88,13 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.video:  # the GL backend is fixed when mujoco is first imported
         os.environ.setdefault("MUJOCO_GL", "egl")
-    import contextlib
-
     import jax
 
-    # Import-time notes (mujoco.mjx prints some) go to stderr, as in train.py: stdout is
-    # the report.
-    with contextlib.redirect_stdout(sys.stderr):
+    # Import-time notes go to stderr, as in train.py (mujoco-mjx's that Warp is absent,
+    # dropped): stdout is the report.
+    from jaxloco.imports import notes_to_stderr
+
+    with notes_to_stderr():
         import envs  # noqa: F401  (registers the task definitions)
         from jaxloco.deployment.numpy_policy import NumpyPolicy, PolicyFileError
         from jaxloco.evaluation import evaluate as ev
@@ -262,8 +262,7 @@ def _episodes(args, task, task_config, policy, path, name) -> int:
                             "overrides": args.overrides})
     print(man.format_table(report))
     if args.json:
-        args.json.write_text(json.dumps(report, indent=2))
-        print(f"report: {args.json}")
+        _save_report(args.json, report)
     if args.video:
         from jaxloco.evaluation.video import render
 
@@ -299,8 +298,7 @@ def _stairs(args, policy, path, name, per, seconds) -> int:
     report.update(policy=str(path), env=name, backend="mujoco-stairs", seed=args.seed)
     print(format_stairs(report))
     if args.json:
-        args.json.write_text(json.dumps(report, indent=2))
-        print(f"report: {args.json}")
+        _save_report(args.json, report)
     if args.video:
         from jaxloco.evaluation.video import render
 
@@ -326,13 +324,21 @@ def _finish(report, commands, args, ctrl_dt, path, name, backend, settings, scen
     report["settings"] = {**settings, "seed": args.seed, "overrides": args.overrides}
     print(ev.format_table(report))
     if args.json:
-        args.json.write_text(json.dumps(report, indent=2))
-        print(f"report: {args.json}")
+        _save_report(args.json, report)
     if args.video:
         from jaxloco.evaluation.video import render
 
         print(f"video: {render(qpos, commands[: len(qpos)], args.video, scene(), ctrl_dt)}")
     return 0
+
+
+def _save_report(path: Path, report: dict) -> None:
+    """``--json``: the report, its folders made, the file replaced whole."""
+    from jaxloco.running.rundir import write_atomic
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(path, json.dumps(report, indent=2))
+    print(f"report: {path}")
 
 
 if __name__ == "__main__":

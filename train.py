@@ -13,7 +13,6 @@ and exit code 2, with nothing written.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import sys
 from pathlib import Path
@@ -62,8 +61,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.init_from:
         args.overrides = [*args.overrides, f"run.init_from={args.init_from}"]
 
-    # Import-time notes (mujoco.mjx prints some) go to stderr: stdout is the config or summary.
-    with contextlib.redirect_stdout(sys.stderr):
+    # Import-time notes go to stderr (mujoco-mjx's that Warp is absent, dropped): stdout is
+    # the config or the summary.
+    from jaxloco.imports import notes_to_stderr
+
+    with notes_to_stderr():
         import envs  # noqa: F401  (registers the task definitions)
         from jaxloco import config as cfglib
         from jaxloco.running import experiment
@@ -103,11 +105,6 @@ def main(argv: list[str] | None = None) -> int:
             return _refuse(err)
         print(cfglib.dumps(config))
         return 0
-    n_dev = config.run.devices or jax.device_count()
-    where = args.resume or args.run_dir or f"runs/{config.env_name}-TIME"
-    print(f"training {config.env_name}: {config.ppo.num_envs} envs x {config.ppo.unroll_length} "
-          f"steps x {config.ppo.num_iterations} iterations on {n_dev} "
-          f"{jax.devices()[0].platform} device(s) -> {where}", flush=True)
     try:
         summary = experiment.run(config, args.resume or args.run_dir,
                                  resume=args.resume is not None, overwrite=args.overwrite)

@@ -268,6 +268,7 @@ def _refused(argv, capsys, expected):
     err = captured.err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: "), err
     assert expected in err[0], err[0]
+    assert captured.out == "", captured.out  # nothing announced for a run that never starts
 
 
 @pytest.mark.parametrize("bad, expected", FRESH_REFUSALS)
@@ -329,6 +330,8 @@ def test_print_config_is_json_alone():
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert json.loads(proc.stdout)["ppo"]["num_envs"] == 8
     assert "No GPU found" in proc.stderr  # the preset note goes to stderr
+    # mujoco-mjx's notes that its optional Warp backend is absent are dropped
+    assert "Failed to import" not in proc.stderr, proc.stderr
 
 
 def test_print_config_refuses_what_training_would(capsys):

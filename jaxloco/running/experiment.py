@@ -203,6 +203,11 @@ def run(config: ExperimentConfig, run_dir: str | Path | None = None, resume: boo
     start = None if resume else initial_policy(config, env)
     trainer = make_train(config.ppo, env, device_mesh(config))
     run_dir = Path(run_dir) if run_dir is not None else rundir.new_run_dir(config.env_name)
+    if not quiet:  # after every check: a refused run prints nothing but its error
+        devices = trainer.mesh.size if trainer.mesh is not None else 1
+        print(f"training {config.env_name}: {config.ppo.num_envs} envs x "
+              f"{config.ppo.unroll_length} steps x {config.ppo.num_iterations} iterations on "
+              f"{devices} {jax.devices()[0].platform} device(s) -> {run_dir}", flush=True)
     with rundir.claim(run_dir, fresh=not resume, overwrite=overwrite,
                       primary=jax.process_index() == 0):
         return _train(config, run_dir, env, trainer, history, quiet, on_call, start)
