@@ -19,7 +19,6 @@ env.physics.joint_frictionloss=0.1``: how a walker copes with another task's ran
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -334,10 +333,9 @@ def _finish(report, commands, args, ctrl_dt, path, name, backend, settings, scen
 
 def _save_report(path: Path, report: dict) -> None:
     """``--json``: the report, its folders made, the file replaced whole."""
-    from jaxloco.running.rundir import write_atomic
+    from jaxloco.running.rundir import write_json
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_atomic(path, json.dumps(report, indent=2))
+    write_json(path, report)
     print(f"report: {path}")
 
 

@@ -4,7 +4,8 @@ Defaults are the full GPU settings; without a GPU, train.py says so and switches
 preset that finishes on a CPU in minutes (--preset gpu|cpu forces either).
 
 A new run writes to a new runs/ENV-TIME (or --run-dir, which must be empty unless
---overwrite); --init-from POLICY starts its actor from a trained policy file (fine-tuning). --resume RUN_DIR continues a run from its newest good checkpoint; on a resume
+--overwrite); --init-from POLICY starts its actor from a trained policy file or run
+(fine-tuning). --resume RUN_DIR continues a run from its newest good checkpoint; on a resume
 only the iteration budget, time limit, checkpointing and device count may change. A bad
 value, a taken run directory or a run that cannot be resumed is one "error:" line on stderr
 and exit code 2, with nothing written.
@@ -100,7 +101,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.print_config:
         try:  # what training would refuse (collider sets, walker or init files) is refused
             # here too, in under a second: nothing compiles
-            experiment.initial_policy(config, experiment.build_env(cfglib.validate(config)))
+            env = experiment.build_env(cfglib.validate(config))
+            if not args.resume:  # a resume never reads its init_from file again
+                experiment.initial_policy(config, env)
         except refusals as err:
             return _refuse(err)
         print(cfglib.dumps(config))

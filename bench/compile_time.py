@@ -31,7 +31,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from bench._out import write_json  # noqa: E402  (after the path)
+from jaxloco.running.rundir import write_json  # noqa: E402  (after the path)
 
 
 def _compile(fn, *args, options: dict | None = None) -> tuple[object, dict]:

@@ -34,7 +34,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from bench._out import write_json  # noqa: E402  (after the path)
+from jaxloco.running.rundir import write_json  # noqa: E402  (after the path)
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from throughput import raw_rate, train_rate  # noqa: E402

@@ -21,7 +21,7 @@ import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from bench._out import write_json  # noqa: E402  (after the path)
+from jaxloco.running.rundir import write_json  # noqa: E402  (after the path)
 
 KEYS = ("episode/fall_rate", "episode/length_s", "episode/return", "rollout/lin_vel_error",
         "rollout/ang_vel_error", "rollout/terrain_level", "train/kl", "train/action_std")

@@ -32,7 +32,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from bench._out import write_json  # noqa: E402  (after the path)
+from jaxloco.running.rundir import write_json  # noqa: E402  (after the path)
 
 PARTS = ("integrator", "solver", "joint_friction", "self_collision")
 VARIANTS = ("stock", *PARTS, "integrator+joint_friction+self_collision", "all")

@@ -16,7 +16,7 @@ from collections import Counter
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from bench._out import write_json  # noqa: E402  (after the path)
+from jaxloco.running.rundir import write_json  # noqa: E402  (after the path)
 
 
 def main() -> int:

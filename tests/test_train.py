@@ -2,6 +2,7 @@
 
 import json
 import shutil
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -278,15 +279,19 @@ def test_lean_run_resumes(tmp_path):
 
 
 def test_init_from_starts_the_actor_and_warms_the_critic(straight_run, tmp_path):
-    """run.init_from puts a policy file's actor, action std and observation normaliser into
-    a fresh run; during ppo.critic_warmup_iterations only the critic moves, then the actor
-    learns too. Checked on the run's own checkpoints (iterations 2 and 4)."""
+    """run.init_from (here a run directory: its policy.npz) puts the file's actor, action std
+    and observation normaliser into a fresh run; during ppo.critic_warmup_iterations only the
+    critic moves while Adam's moments of the actor's gradients fill, then the actor learns
+    too. Checked on the run's own checkpoints (iterations 2 and 4) and its export."""
+    import hashlib
+
     from jaxloco.learning.ppo import make_train
     from jaxloco.running.checkpoint import Checkpointer
 
-    source = NumpyPolicy.load(straight_run[0] / "policy.npz")
-    config = tiny_config(f"run.init_from={straight_run[0] / 'policy.npz'}",
-                         "ppo.critic_warmup_iterations=2", "run.seed=5")
+    source_file = straight_run[0] / "policy.npz"
+    source = NumpyPolicy.load(source_file)
+    config = tiny_config(f"run.init_from={straight_run[0]}", "ppo.critic_warmup_iterations=2",
+                         "run.seed=5")
     run_dir = tmp_path / "tuned"
     experiment.run(config, run_dir, quiet=True)
     trainer = make_train(config.ppo, experiment.build_env(config))
@@ -299,29 +304,59 @@ def test_init_from_starts_the_actor_and_warms_the_critic(straight_run, tmp_path)
     for (w, b), layer in zip(source.weights, warm.params["actor"]):  # frozen in the warm-up
         np.testing.assert_array_equal(layer["w"], w)
         np.testing.assert_array_equal(layer["b"], b)
-    with np.load(straight_run[0] / "policy.npz") as f:
+    with np.load(source_file) as f:
         np.testing.assert_array_equal(warm.params["log_std"], f["log_std"])
     assert warm.lr == np.float32(config.ppo.learning_rate)  # the adaptive schedule waits too
-    moved = lambda a, b: max(float(jnp.max(jnp.abs(x - y)))
-                             for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+    biggest = lambda tree: max(float(jnp.max(jnp.abs(x))) for x in jax.tree.leaves(tree))
+    adam = warm.opt_state[1]  # (clip_by_global_norm, scale_by_adam)
+    assert biggest(adam.mu["actor"]) > 0 and biggest(adam.nu["log_std"]) > 0  # warm moments
+    moved = lambda a, b: biggest(jax.tree.map(lambda x, y: x - y, a, b))
     assert moved(warm.params["critic"], fresh.params["critic"]) > 0  # the critic learned
     assert moved(last.params["actor"], warm.params["actor"]) > 0  # then the actor did
-    # the normaliser went on from the file's statistics, counting its env steps
+    # the normaliser went on from the file's statistics, counting the samples they stand for
     steps = 2 * trainer.steps_per_iteration
-    assert float(warm.policy_norm.count) == source.meta["env_steps"] + steps
+    assert float(warm.policy_norm.count) == source.meta["obs_count"] + steps
     np.testing.assert_allclose(warm.policy_norm.mean, source.obs_mean, atol=0.5)
-    assert experiment.load_config(run_dir).run.init_from == str(straight_run[0] / "policy.npz")
+    assert experiment.load_config(run_dir).run.init_from == str(straight_run[0])
+    tuned = NumpyPolicy.load(run_dir / "policy.npz").meta
+    assert tuned["obs_count"] == source.meta["obs_count"] + 2 * steps
+    assert tuned["init_from"] == {"path": str(source_file.resolve()),
+                                  "sha256": hashlib.sha256(source_file.read_bytes()).hexdigest(),
+                                  "env": "h1_flat", "env_steps": source.meta["env_steps"]}
 
 
-def test_init_from_refuses_another_robot_before_writing(tmp_path):
-    """A policy file of another robot, observation or actor size is one ConfigError line,
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("env, extra, expected", [
+    ("h1_flat", f"run.init_from={REPO / 'policies/g1_flat.npz'}",
+     "the file's policy drives the g1, this env the h1"),
+    ("h1_flat", f"run.init_from={REPO / 'policies/h1_flat.npz'}",  # a (512, 256, 128) actor
+     r"its actor has hidden layers (512, 256, 128), this run's ppo.actor_hidden is (32, 16)"),
+    ("h1_rough", f"run.init_from={REPO / 'policies/h1_flat.npz'}",  # no height scan
+     "height_scan 187)"),
+    ("h1_flat", f"run.init_from={REPO / 'nowhere.npz'}", "no policy file at"),
+])
+def test_init_from_refuses_a_file_that_does_not_fit(env, extra, expected, tmp_path):
+    """A policy file of another robot, observation or actor is one ConfigError naming it,
     raised before the run directory gets anything."""
-    config = tiny_config("run.init_from=policies/g1_flat.npz")
-    with pytest.raises(cfglib.ConfigError, match=r"run.init_from = 'policies/g1_flat.npz': "
-                       r"the file's policy drives the g1, this env the h1"):
+    config = cfglib.override(experiment.default_config(env), TINY + (extra,))
+    with pytest.raises(cfglib.ConfigError) as err:
         experiment.run(config, tmp_path / "x", quiet=True)
+    assert expected in str(err.value) and "run.init_from = " in str(err.value)
     assert not (tmp_path / "x").exists() or not any((tmp_path / "x").iterdir())
-    config = tiny_config("run.init_from=policies/h1_flat.npz")  # (512, 256, 128) actor
-    with pytest.raises(cfglib.ConfigError, match=r"its actor has hidden layers \(512, 256, "
-                       r"128\), this run's ppo.actor_hidden is \(32, 16\)"):
-        experiment.run(config, tmp_path / "y", quiet=True)
+
+
+def test_init_from_refuses_other_normalisation_and_a_warmup_without_end(straight_run, tmp_path):
+    config = tiny_config(f"run.init_from={straight_run[0]}", "ppo.normalize_observations=false")
+    with pytest.raises(cfglib.ConfigError, match="its actor reads normalised observations; "
+                       "set ppo.normalize_observations=true"):
+        experiment.run(config, tmp_path / "x", quiet=True)
+    with pytest.raises(cfglib.ConfigError, match="critic_warmup_iterations = 4 is not allowed; "
+                       "it must be fewer than num_iterations = 4"):
+        cfglib.validate(tiny_config("ppo.critic_warmup_iterations=4"))
+    import train
+
+    with pytest.raises(SystemExit) as exit_:  # argparse's usage error, exit code 2
+        train.main(["--resume", str(straight_run[0]), "--init-from", str(straight_run[0])])
+    assert exit_.value.code == 2

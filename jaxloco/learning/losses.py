@@ -32,24 +32,30 @@ def gae(reward: jax.Array, value: jax.Array, next_value: jax.Array, termination:
 
 def ppo_loss(new_log_prob: jax.Array, old_log_prob: jax.Array, advantage: jax.Array,
              new_value: jax.Array, old_value: jax.Array, returns: jax.Array, entropy: jax.Array,
-             clip: float, value_coef: float, entropy_coef: float, clip_value: bool = True
-             ) -> tuple[jax.Array, dict[str, jax.Array]]:
+             clip: float, value_coef: float, entropy_coef: float,
+             clip_value: bool | jax.Array = True) -> tuple[jax.Array, dict[str, jax.Array]]:
     """rsl_rl's PPO objective on a minibatch; all arrays [N] except entropy [].
 
         ratio = exp(logp_new - logp_old)
         L_pi  = mean(max(-A ratio, -A clip(ratio, 1 - eps, 1 + eps)))
         L_v   = mean(max((V - R)^2, (V_old + clip(V - V_old, -eps, eps) - R)^2))
         L     = L_pi + c_v L_v - c_e H
+
+    clip_value: a bool, or a traced one choosing between the clipped value loss and the plain
+    squared error (a critic warm-up).
     """
     ratio = jnp.exp(new_log_prob - old_log_prob)
     surrogate = jnp.maximum(-advantage * ratio, -advantage * jnp.clip(ratio, 1 - clip, 1 + clip))
     policy_loss = jnp.mean(surrogate)
-    if clip_value:
+    if clip_value is False:
+        value_loss = jnp.mean(jnp.square(new_value - returns))
+    else:
         clipped = old_value + jnp.clip(new_value - old_value, -clip, clip)
         value_loss = jnp.mean(jnp.maximum(jnp.square(new_value - returns),
                                           jnp.square(clipped - returns)))
-    else:
-        value_loss = jnp.mean(jnp.square(new_value - returns))
+        if clip_value is not True:
+            value_loss = jnp.where(clip_value, value_loss,
+                                   jnp.mean(jnp.square(new_value - returns)))
     loss = policy_loss + value_coef * value_loss - entropy_coef * entropy
     stats = {"policy_loss": policy_loss, "value_loss": value_loss, "entropy": entropy,
              "clip_fraction": jnp.mean((jnp.abs(ratio - 1.0) > clip).astype(jnp.float32))}

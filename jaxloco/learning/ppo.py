@@ -111,6 +111,10 @@ class PPOConfig:
         for name in ("actor_hidden", "critic_hidden"):
             if any(width < 1 for width in getattr(self, name)):
                 raise FieldError(name, getattr(self, name), "layer widths >= 1")
+        if 0 < self.num_iterations <= self.critic_warmup_iterations:
+            raise FieldError("critic_warmup_iterations", self.critic_warmup_iterations,
+                             f"fewer than num_iterations = {self.num_iterations}, or the actor "
+                             "never learns")
         if self.matmul_precision not in precision.NAMES:
             raise FieldError("matmul_precision", self.matmul_precision,
                              f"one of {', '.join(repr(n) for n in precision.NAMES)}")
@@ -372,9 +376,14 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
         mean = actor(params, ts.policy_norm, mb.obs)
         log_prob = nn.gaussian_log_prob(mean, params["log_std"], mb.action)
         value = value_fn(params, ts.critic_norm, mb.critic_obs)
+        clip_value = cfg.clip_value_loss
+        if cfg.critic_warmup_iterations and clip_value:
+            # a fresh critic must leave its values quickly: the clip would hold it within
+            # ppo.clip of them per iteration through the warm-up
+            clip_value = ts.iteration >= cfg.critic_warmup_iterations
         loss, stats = losses.ppo_loss(log_prob, mb.log_prob, adv, value, mb.value, ret,
                                       nn.gaussian_entropy(params["log_std"]), cfg.clip,
-                                      cfg.value_coef, cfg.entropy_coef, cfg.clip_value_loss)
+                                      cfg.value_coef, cfg.entropy_coef, clip_value)
         return loss, (stats, mean)
 
     def update(ts: TrainState, traj: Transition, rng: jax.Array):

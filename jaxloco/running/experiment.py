@@ -108,12 +108,13 @@ def build_env(config: ExperimentConfig):
         raise cfglib.ConfigError(f"env {config.env_name}: {err}") from None
 
 
-def initial_policy(config: ExperimentConfig, env: Any) -> tuple[Any, Any] | None:
-    """(policy, log_std) of ``run.init_from``, checked against the env and the actor's size
+def initial_policy(config: ExperimentConfig, env: Any) -> warm_start.Start | None:
+    """What ``run.init_from`` starts the run from, checked against the env and the learner
     (ConfigError on a mismatch), or None without one."""
     if not config.run.init_from:
         return None
-    return warm_start.load(config.run.init_from, env, config.ppo.actor_hidden)
+    return warm_start.load(config.run.init_from, env, config.ppo.actor_hidden,
+                           config.ppo.normalize_observations)
 
 
 def default_config(env_name: str) -> ExperimentConfig:
@@ -170,14 +171,32 @@ def device_mesh(config: ExperimentConfig):
 
 
 def export(run_dir: Path, state: Any, env: Any, config: ExperimentConfig,
-           steps_per_iteration: int) -> Path:
+           steps_per_iteration: int, lineage: dict[str, Any] | None = None) -> Path:
     """``run_dir/policy.npz`` of a state (done at every checkpoint, so that a killed run
-    still leaves the policy of its last checkpoint)."""
+    still leaves the policy of its last checkpoint). lineage: the ``init_from`` record of a
+    fine-tuned run (``warm_start.Start.provenance``)."""
     params, norm = jax.tree.map(to_host, (state.params, state.policy_norm))
     done = int(to_host(state.iteration))
+    extra = {"iteration": done, "env_steps": done * steps_per_iteration,
+             "obs_count": float(norm.count), **(lineage or {})}
     return export_policy(run_dir / "policy.npz", params, norm, env, config.env_name,
-                         config.ppo.normalize_observations,
-                         extra={"iteration": done, "env_steps": done * steps_per_iteration})
+                         config.ppo.normalize_observations, extra=extra)
+
+
+def _lineage(run_dir: Path, start: warm_start.Start | None, resumed: bool) -> dict[str, Any]:
+    """``{"init_from": ...}`` for a fine-tuned run's exports: from the file it starts from,
+    or on a resume from the run's own last export; {} for a run from scratch."""
+    if start is not None:
+        return {"init_from": start.provenance}
+    if resumed:
+        try:
+            from jaxloco.deployment.numpy_policy import NumpyPolicy
+
+            record = NumpyPolicy.load(run_dir / "policy.npz").meta.get("init_from")
+            return {"init_from": record} if record else {}
+        except ValueError:  # no export yet, or an unreadable one: nothing to carry over
+            return {}
+    return {}
 
 
 def run(config: ExperimentConfig, run_dir: str | Path | None = None, resume: bool = False,
@@ -230,18 +249,19 @@ def _check_resume(config: ExperimentConfig, run_dir: str | Path | None
 def _train(config: ExperimentConfig, run_dir: Path, env: Any, trainer: Any,
            history: tuple[list, dict] | None, quiet: bool,
            on_call: Callable[[int, dict[str, float]], None] | None,
-           start: tuple[Any, Any] | None = None) -> dict[str, Any]:
+           start: warm_start.Start | None = None) -> dict[str, Any]:
     """``run``'s steps inside the claimed run directory. history: (earlier resumes, this
-    resume's changes) of a resume, None for a fresh run. start: (policy, log_std) of
-    ``run.init_from`` (``warm_start.load``), or None."""
+    resume's changes) of a resume, None for a fresh run. start: what ``run.init_from``
+    starts a fresh run from (``warm_start.load``), or None."""
     lean = not config.run.checkpoint_envs
+    lineage = _lineage(run_dir, start, history is not None)
     per_iter = trainer.steps_per_iteration
     ckpt = Checkpointer(run_dir, keep=config.run.keep_checkpoints)
     try:
         compile_start = time.time()
         state = jax.jit(trainer.init)(jax.random.PRNGKey(config.run.seed))
         if start is not None:
-            state = warm_start.apply(state, *start, config.ppo.normalize_observations)
+            state = warm_start.apply(state, start, config.ppo.normalize_observations)
         state = trainer.place(state)
         if trainer.mesh is None:  # committed to its device, as a restored state is: one
             state = jax.device_put(state, jax.devices()[0])  # program (and cache entry) for both
@@ -260,7 +280,7 @@ def _train(config: ExperimentConfig, run_dir: Path, env: Any, trainer: Any,
 
         def save(done: int, state: Any) -> None:
             ckpt.save(done, lean_state(env, state) if lean else state)
-            export(run_dir, state, env, config, per_iter)
+            export(run_dir, state, env, config, per_iter, lineage)
 
         logger = Logger(run_dir, config.ppo.num_iterations, per_iter, iteration, quiet)
         try:
@@ -276,7 +296,7 @@ def _train(config: ExperimentConfig, run_dir: Path, env: Any, trainer: Any,
             logger.close()
     finally:
         ckpt.close()
-    policy = export(run_dir, out.state, env, config, per_iter)
+    policy = export(run_dir, out.state, env, config, per_iter, lineage)
     summary = summarize(run_dir=run_dir, iterations=out.iteration, steps_per_iteration=per_iter,
                         wall_offset=wall_offset, train_s=out.train_s, compile_s=compile_s,
                         sps=out.env_steps_per_s, policy=policy, milestones=milestones,

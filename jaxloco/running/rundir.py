@@ -17,7 +17,7 @@ import socket
 import sys
 import time
 from pathlib import Path
-from typing import Iterator
+from typing import Any, Iterator
 
 LOCK = "lock"
 
@@ -32,6 +32,16 @@ def write_atomic(path: Path, text: str) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(text)
     tmp.replace(path)
+
+
+def write_json(path: str | Path | None, obj: Any, indent: int = 2) -> None:
+    """``obj`` as JSON at ``path``, its folders made, the file replaced whole (``write_atomic``);
+    nothing when ``path`` is None. A benchmark's ``--out``, ``eval.py --json``."""
+    if path is None:
+        return
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(path, json.dumps(obj, indent=indent) + "\n")
 
 
 def new_run_dir(env_name: str, root: str | Path = "runs") -> Path:
