@@ -38,8 +38,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, help="write the report here")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--video", type=Path,
-                        help="render the first episodes with the robot's meshes (.gif, or .mp4 with "
-                        "imageio-ffmpeg); headless: MUJOCO_GL=egl or osmesa")
+                        help="render the first episodes with the robot's meshes (.gif, or .mp4 "
+                        "with imageio-ffmpeg); headless: MUJOCO_GL=egl or osmesa")
     parser.add_argument("--video-episodes", type=int, default=3)
     parser.add_argument("--levels", type=int, nargs="+", default=None,
                         help="terrain levels to place the episodes on (default: all)")
@@ -266,7 +266,8 @@ def _episodes(args, task, task_config, policy, path, name) -> int:
         from jaxloco.evaluation.video import render
 
         labels = [f"episode {i}" for i in range(len(qpos))]
-        print(f"video: {render(qpos, labels, args.video, scene(), policy.meta['ctrl_dt'], mocap=mocap)}")
+        video = render(qpos, labels, args.video, scene(), policy.meta["ctrl_dt"], mocap=mocap)
+        print(f"video: {video}")
     return 0
 
 
@@ -302,7 +303,8 @@ def _stairs(args, policy, path, name, per, seconds) -> int:
         from jaxloco.evaluation.video import render
 
         scene = stairs_model(policy.meta["robot"], args.step_height)
-        print(f"video: {render(qpos, commands[: len(qpos)], args.video, scene, policy.meta['ctrl_dt'])}")
+        video = render(qpos, commands[: len(qpos)], args.video, scene, policy.meta["ctrl_dt"])
+        print(f"video: {video}")
     return 0
 
 

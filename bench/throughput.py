@@ -4,7 +4,8 @@
     python bench/throughput.py --env h1_flat h1_rough --num-envs 8192   # rough / flat ratio
     python bench/throughput.py --env h1_rough --num-envs 8192 --devices 1 2 4 8 --no-raw
     python bench/throughput.py --precision default highest   # TF32 vs full fp32 learner
-    python bench/throughput.py --precision default -- env.physics.matmul_precision=default  # and physics
+    python bench/throughput.py --precision default -- env.physics.matmul_precision=default
+        # and physics
 
 raw: a jitted lax.scan of the vmapped env step with uniform random actions in [-1, 1]
 (no learning, no resets). train: the full PPO iteration (rollout with auto-reset, GAE,

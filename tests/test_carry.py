@@ -189,7 +189,8 @@ def test_phase_goals_success_and_drop_on_hand_made_states(carry_env, carry_rollo
     box = np.asarray(q["box_pos"])
     # both hands on the box: grasp's goal; raised 6 cm too: lift's
     q1, _ = hand_made(carry_env, s, hands_contact=[True, True])
-    assert bool(carry_env._reached(q1, info)[GRASP]) and not bool(carry_env._reached(q1, info)[LIFT])
+    reached = carry_env._reached(q1, info)
+    assert bool(reached[GRASP]) and not bool(reached[LIFT])
     q2, _ = hand_made(carry_env, s, hands_contact=[True, True], box_pos=box + [0, 0, 0.06])
     assert bool(carry_env._reached(q2, info)[LIFT])
     target = np.asarray(info.target)

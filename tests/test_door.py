@@ -154,7 +154,9 @@ def test_latch_phases_success_and_failures_on_hand_made_states(door_env, door_ro
     assert not lat(handle_angle=np.float32(0.7))                 # lever past the latch angle
     assert not lat(door_angle=np.float32(0.05))                  # the door already ajar
     assert not bool(env._latched(q, on.replace(latch_on=jnp.bool_(False))))
-    phase = lambda qq, p, i=on: int(env.next_phase(qq, i.replace(phase=jnp.int32(p)))[0])  # noqa: E731
+
+    def phase(qq, p, i=on):
+        return int(env.next_phase(qq, i.replace(phase=jnp.int32(p)))[0])
     qa, _ = hand_made(env, s, hands_contact=np.array([False, True]))
     assert phase(qa, REACH) == TURN                              # one hand on the lever
     assert phase(q, TURN) == TURN                                # still latched

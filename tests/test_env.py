@@ -79,7 +79,8 @@ def test_same_key_same_trajectory(jit_env):
 def test_different_keys_differ(rollout):
     cmd = np.asarray(rollout[0].info["task"].command)
     assert not np.allclose(cmd[0], cmd[1])
-    assert not np.allclose(rollout[0].pipeline_state.qpos[0, :2], rollout[0].pipeline_state.qpos[1, :2])
+    qpos = rollout[0].pipeline_state.qpos
+    assert not np.allclose(qpos[0, :2], qpos[1, :2])
 
 
 def test_commands_in_range(flat_env, rollout):

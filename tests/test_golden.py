@@ -44,7 +44,8 @@ def _run(flat_env, jit_env):
     rows = []
     for a in _actions(flat_env):
         state = step(state, jnp.asarray(np.stack([a, -a])))
-        row = {k: np.asarray(v).tolist() for k, v in state.metrics.items() if k.startswith("reward/")}
+        row = {k: np.asarray(v).tolist() for k, v in state.metrics.items()
+               if k.startswith("reward/")}
         row["total"] = np.asarray(state.reward).tolist()
         rows.append(row)
     return rows

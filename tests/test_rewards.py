@@ -19,7 +19,8 @@ def test_track_lin_vel_xy_exp():
     # perfect tracking gives exactly 1
     close(R.track_lin_vel_xy_exp(jnp.array([0.5, 0.2]), jnp.array([0.5, 0.2])), 1.0)
     # batch of 2 with std 1: errs 1 and 4 -> e^-1, e^-4
-    out = R.track_lin_vel_xy_exp(jnp.array([[1.0, 0], [0, 0]]), jnp.array([[0.0, 0], [2.0, 0]]), 1.0)
+    out = R.track_lin_vel_xy_exp(jnp.array([[1.0, 0], [0, 0]]), jnp.array([[0.0, 0], [2.0, 0]]),
+                                 1.0)
     close(out, [math.exp(-1), math.exp(-4)])
 
 

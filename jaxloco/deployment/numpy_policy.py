@@ -136,7 +136,8 @@ class NumpyPolicy:
 
     def joint_targets(self, action: np.ndarray) -> np.ndarray:
         """PD position targets [..., A] in ``joint_names`` order."""
-        return np.asarray(self.meta["default_pose"], np.float32) + self.meta["action_scale"] * action
+        default = np.asarray(self.meta["default_pose"], np.float32)
+        return default + self.meta["action_scale"] * action
 
     def pd_torque(self, target: np.ndarray, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """Clipped PD torque with the gains the policy was trained with."""

@@ -5,10 +5,11 @@ The scene is the robot's stock Menagerie model (every collision shape) with the 
 objects added (``native_task_model``): there, tables and the cart's body block the robot too
 (in the MJX training model they touch only objects, and the task ends an episode that walks
 into one). Each episode's layout is drawn by the MJX env's own reset at the last curriculum
-stage and copied over: the objects' joints, the fixtures' and markers' poses, and the
-object properties (mass, inertia, friction, joint damping, springs and ranges) that the task
-writes into its model, after every step too (the door's latch is its hinge's range). The numpy policy and its PD law run at every physics step (a
-hierarchical file composes the joint action with its walker, ``NumpyPolicy.compose``).
+stage and copied over: the objects' joints, the fixtures' and markers' poses, and the object
+properties (mass, inertia, friction, joint damping, springs and ranges) that the task writes
+into its model, after every step too (the door's latch is its hinge's range). The numpy
+policy and its PD law run at every physics step (a hierarchical file composes the joint
+action with its walker, ``NumpyPolicy.compose``).
 
 The task's own functions judge the native state: its quantities (``_quantities``, run on the
 native arrays re-indexed to the training model's geoms and sites, the stock hand meshes
@@ -88,8 +89,10 @@ class _Indexing:
         self.to_train = to_train
 
     def arrays(self, model: mujoco.MjModel, d: mujoco.MjData, actuators: np.ndarray) -> dict:
-        take = lambda a, idx: np.where((idx >= 0).reshape((-1,) + (1,) * (a.ndim - 1)),  # noqa: E731
-                                       a[np.maximum(idx, 0)], 0.0)
+        def take(a, idx):
+            return np.where((idx >= 0).reshape((-1,) + (1,) * (a.ndim - 1)),
+                            a[np.maximum(idx, 0)], 0.0)
+
         n = min(d.ncon, MAX_CONTACTS)
         geom, dist = -np.ones((MAX_CONTACTS, 2), np.int64), np.full(MAX_CONTACTS, 1e9)
         if d.ncon:

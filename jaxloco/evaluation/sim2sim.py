@@ -333,7 +333,8 @@ def evaluate_stairs(policy: NumpyPolicy, step_height: float, commands: np.ndarra
 
 
 def format_stairs(report: dict) -> str:
-    head = f"{'v_x':>5} {'v_y':>5} {'w_z':>5} | {'episodes':>8} {'success':>8} {'falls':>6} {'climbed m':>9}"
+    head = (f"{'v_x':>5} {'v_y':>5} {'w_z':>5} | {'episodes':>8} {'success':>8} {'falls':>6} "
+            f"{'climbed m':>9}")
     lines = [f"stairs: {report['steps']} x {report['step_height']:.3f} m risers, "
              f"{report['tread']:.2f} m treads", head, "-" * len(head)]
     for r in report["per_command"]:

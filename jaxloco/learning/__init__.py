@@ -1,1 +1,2 @@
-"""Learning: PPO in one jitted graph, networks, normaliser, auto-reset, data parallelism, the env contract."""
+"""Learning: PPO in one jitted graph, networks, normaliser, auto-reset, data parallelism, the env
+contract."""

@@ -308,8 +308,8 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
         if cfg.desynchronize:
             env_state = jax.vmap(env.desynchronize)(env_state, phase_keys)
         zeros = jnp.zeros(cfg.num_envs)
-        episode = EpisodeStats(ret=zeros, length=zeros,
-                               terms={k: zeros for k in env_state.metrics if k.startswith("reward/")})
+        terms = {k: zeros for k in env_state.metrics if k.startswith("reward/")}
+        episode = EpisodeStats(ret=zeros, length=zeros, terms=terms)
         return env_state, episode
 
     def init(rng: jax.Array) -> TrainState:

@@ -1,4 +1,5 @@
-"""Robot descriptions, one module per robot, each defining ``ROBOT`` (a ``jaxloco.sim.robot.Robot``).
+"""Robot descriptions, one module per robot, each defining ``ROBOT`` (a
+``jaxloco.sim.robot.Robot``).
 
 ``get_robot(name)`` imports ``jaxloco.robots.<name>`` by its name, so a new robot is a new file
 here and nothing else; code outside this folder never imports a robot module directly.

@@ -176,12 +176,13 @@ def sphere_hfield(h, s, subgrid_size: tuple[int, int]):
 def _capsule_hfield(h, cap, subgrid_size: tuple[int, int]):
     """Contacts (dist [3], pos [3, 3], normal [3, 3]) of capsule ``cap`` with height field ``h``:
     the deepest contact of each end's sphere (as a capsule on a plane has, in MuJoCo), and
-    that of the sphere at the axis point nearest a triangle edge, where it is deeper than both
-    or touches more than a radius from both (a stair nose or a ridge under the middle of the
-    capsule; inactive, distance 1, otherwise). Every contact is that of a sphere inside the capsule. The middle
-    point is the axis point nearest any triangle edge, so where the capsule is closer to an
-    edge near one end, a second support under its middle is not found (measured against
-    native MuJoCo's deepest contact only: bench/hfield_contacts.py)."""
+    that of the sphere at the axis point nearest a triangle edge, where it is deeper than
+    both or touches more than a radius from both (a stair nose or a ridge under the middle
+    of the capsule; inactive, distance 1, otherwise). Every contact is that of a sphere
+    inside the capsule. The middle point is the axis point nearest any triangle edge, so
+    where the capsule is closer to an edge near one end, a second support under its middle
+    is not found (measured against native MuJoCo's deepest contact only:
+    bench/hfield_contacts.py)."""
     radius, half = cap.size[0], cap.size[1]
     centre = h.mat.T @ (cap.pos - h.pos)
     axis = h.mat.T @ cap.mat[:, 2]

@@ -4,18 +4,20 @@ multi-phase loco-manipulation task on any robot of ``jaxloco/robots/`` with a ``
 collider set.
 
 Scene (``jaxloco.sim.objects.add_door``): a door at the world's origin (two walls, fixtures
-that keep out only free objects; the env places the robot relative to it), a leaf on a vertical hinge with a
-return spring and damping, and a lever handle on its own sprung hinge. The latch is the
-hinge's range: while the door is closed and the lever is above ``latch_angle``, the env's
-model pins the hinge at 0 (``_task_model`` writes ``jnt_range`` per env and step); turning
-the lever past the latch angle, or a door already ajar, frees it to ``open_max``. The
-leaf and the lever touch the robot's hand capsules, feet and torso, and not the ground.
+that keep out only free objects; the env places the robot relative to it), a leaf on a
+vertical hinge with a return spring and damping, and a lever handle on its own sprung hinge.
+The latch is the hinge's range: while the door is closed and the lever is above
+``latch_angle``, the env's model pins the hinge at 0 (``_task_model`` writes ``jnt_range``
+per env and step); turning the lever past the latch angle, or a door already ajar, frees it
+to ``open_max``. The leaf and the lever touch the robot's hand capsules, feet and torso, and
+not the ground.
 
 Every reset draws where the robot stands relative to the door (the doorway's distance ahead
-of it, its side offset and the door's yaw relative to the robot's heading), the hinge's damping and spring and whether the latch is on. How far, how
-stiff and how often latched grow with each env's stage (``curriculum.stage``): stage 0 is
-an unlatched, light door 0.9 m ahead, the last stage a latched door 1-2.5 m away, turned up
-to 0.4 rad, damping U(0.5, 5) N m s/rad and spring U(0, 5) N m/rad.
+of it, its side offset and the door's yaw relative to the robot's heading), the hinge's
+damping and spring and whether the latch is on. How far, how stiff and how often latched
+grow with each env's stage (``curriculum.stage``): stage 0 is an unlatched, light door 0.9 m
+ahead, the last stage a latched door 1-2.5 m away, turned up to 0.4 rad, damping U(0.5, 5) N
+m s/rad and spring U(0, 5) N m/rad.
 
 Phases: approach (base within ``reach_distance`` of the lever), reach (a hand on the lever),
 turn (the latch free: the lever past the latch angle, or the door ajar), push (the door
