@@ -73,6 +73,14 @@ def test_a_centre_under_the_surface_leaves_through_the_nearest_point(rough):
     assert (n[deep, 0, 2] > 0).all()
 
 
+def test_a_second_contact_only_on_another_face(rough):
+    model, centres, _ = rough
+    dist, n = mjx_contacts(model, centres, closest=True)
+    both = (dist < 0).all(1)
+    assert both.any()
+    assert (np.sum(n[:, 0] * n[:, 1], axis=1)[both] < hc.SECOND_NORMAL_COS).all()
+
+
 def test_a_ball_on_flat_ground_has_one_contact_even_by_a_cell_edge():
     """On a flat field the neighbouring triangle's nearest point is the shared edge, with a
     tilted normal: it must not become a second, sideways contact."""
@@ -118,6 +126,7 @@ def test_capsule_deepest_contact_is_native_mujoco_s(field_quat):
     deepest = n[np.arange(len(poses)), dist.argmin(1)]
     assert (np.sum(deepest * native_n, axis=1)[shallow] > 0.99).mean() > 0.97
     assert ((dist.min(1) < 0) == (native < 0))[native > -CAPSULE[0]].mean() > 0.99
+    assert (n[dist < 0][:, 2] > 0).all()  # every active normal points out of the terrain
 
 
 def test_a_capsule_across_a_ridge_gets_a_middle_contact():
