@@ -65,16 +65,14 @@ def random_poses(model, radius: float, half_length: float, count: int,
                  rng: np.random.Generator) -> np.ndarray:
     """[count, 7] free-joint poses: random position and orientation, the lowest of 9 points
     along the axis between half a radius under and 1.5 radii above the surface."""
-    import mujoco
+    from jaxloco.evaluation.sim2sim import rotation_matrix
 
     out = []
     for _ in range(count):
         x, y = rng.uniform([-0.5, -0.6], [0.7, 0.2])
         quat = rng.normal(size=4)
         quat /= np.linalg.norm(quat)
-        mat = np.zeros(9)
-        mujoco.mju_quat2Mat(mat, quat)
-        axis = mat.reshape(3, 3)[:, 2]
+        axis = rotation_matrix(quat)[:, 2]
         t = np.linspace(-half_length, half_length, 9)
         ground = surface_z(model, np.column_stack([x + t * axis[0], y + t * axis[1]]))
         out.append([x, y, np.max(ground - t * axis[2]) + rng.uniform(-0.5, 1.5) * radius,
