@@ -47,15 +47,14 @@ def ppo_loss(new_log_prob: jax.Array, old_log_prob: jax.Array, advantage: jax.Ar
     ratio = jnp.exp(new_log_prob - old_log_prob)
     surrogate = jnp.maximum(-advantage * ratio, -advantage * jnp.clip(ratio, 1 - clip, 1 + clip))
     policy_loss = jnp.mean(surrogate)
+    error = jnp.square(new_value - returns)
     if clip_value is False:
-        value_loss = jnp.mean(jnp.square(new_value - returns))
+        value_loss = jnp.mean(error)
     else:
         clipped = old_value + jnp.clip(new_value - old_value, -clip, clip)
-        value_loss = jnp.mean(jnp.maximum(jnp.square(new_value - returns),
-                                          jnp.square(clipped - returns)))
+        value_loss = jnp.mean(jnp.maximum(error, jnp.square(clipped - returns)))
         if clip_value is not True:
-            value_loss = jnp.where(clip_value, value_loss,
-                                   jnp.mean(jnp.square(new_value - returns)))
+            value_loss = jnp.where(clip_value, value_loss, jnp.mean(error))
     loss = policy_loss + value_coef * value_loss - entropy_coef * entropy
     stats = {"policy_loss": policy_loss, "value_loss": value_loss, "entropy": entropy,
              "clip_fraction": jnp.mean((jnp.abs(ratio - 1.0) > clip).astype(jnp.float32))}

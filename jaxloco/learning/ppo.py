@@ -372,15 +372,21 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
             one, (ts.env_state, ts.episode, finished, rng), None, length=cfg.unroll_length)
         return env_state, episode, finished, traj, step_metrics
 
+    warmup = cfg.critic_warmup_iterations  # 0 leaves the graph as it was without it
+
+    def warmed_up(ts: TrainState) -> jax.Array:
+        """Whether the critic warm-up (ppo.critic_warmup_iterations) is over: the actor learns."""
+        return ts.iteration >= warmup
+
     def loss_fn(params, ts: TrainState, mb: Transition, adv: jax.Array, ret: jax.Array):
         mean = actor(params, ts.policy_norm, mb.obs)
         log_prob = nn.gaussian_log_prob(mean, params["log_std"], mb.action)
         value = value_fn(params, ts.critic_norm, mb.critic_obs)
         clip_value = cfg.clip_value_loss
-        if cfg.critic_warmup_iterations and clip_value:
+        if warmup and clip_value:
             # a fresh critic must leave its values quickly: the clip would hold it within
             # ppo.clip of them per iteration through the warm-up
-            clip_value = ts.iteration >= cfg.critic_warmup_iterations
+            clip_value = warmed_up(ts)
         loss, stats = losses.ppo_loss(log_prob, mb.log_prob, adv, value, mb.value, ret,
                                       nn.gaussian_entropy(params["log_std"]), cfg.clip,
                                       cfg.value_coef, cfg.entropy_coef, clip_value)
@@ -411,8 +417,7 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
                             (traj, adv, ret))
         old_log_std = ts.params["log_std"]
         grad_fn = jax.grad(loss_fn, has_aux=True)
-        warmup = cfg.critic_warmup_iterations  # 0 leaves the graph as it was without it
-        learn_actor = ts.iteration >= warmup
+        learn_actor = warmed_up(ts)
 
         def minibatch_step(carry, mb):
             params, opt_state, lr = carry
