@@ -6,8 +6,10 @@
 Each part is traced and lowered, then compiled by XLA, on its own (one device):
 
 - env_step: a lax.scan of the vmapped env step (what bench/throughput.py's raw rate runs);
-- env_reset_block: the vmapped ``reset_from`` of one auto-reset block (capacity envs), and
-  env_reset_block_full_forward: the same with the full ``mjx.forward`` resets used to run;
+- env_reset_block: the vmapped ``reset_from`` of one auto-reset block (capacity envs) as
+  auto-resets run it; for a task with light auto-resets (``RobotEnv.light_autoreset``)
+  also env_reset_block_placed, the same placed with MJX's kinematics, com and contacts
+  instead, and for every task env_reset_block_full_forward, with the full ``mjx.forward``;
 - rollout: the unroll with policy, critic and auto-reset (trainer.rollout);
 - update: GAE and the epochs x minibatches of PPO updates on one unroll (trainer.update);
 - train_step: the whole jitted call (``iterations_per_call`` iterations in a lax.scan),
@@ -118,14 +120,19 @@ def main() -> int:
         block = jax.tree.map(lambda x: x[:capacity], state.env_state)
         keys = jax.random.split(key, capacity)
         place = inspect.getattr_static(type(env), "_place")  # the staticmethod itself
-        # The block as resets run it, then with the full mjx.forward they ran before.
-        for name, placement in (("env_reset_block", place),
-                                ("env_reset_block_full_forward", staticmethod(mjx.forward))):
-            type(env)._place = placement
+        light = env.light_autoreset
+        # The block as auto-resets run it; then placed with MJX's kinematics, com and
+        # contacts (a task without light auto-resets); then with the full mjx.forward.
+        variants = [("env_reset_block", light, place),
+                    ("env_reset_block_full_forward", False, staticmethod(mjx.forward))]
+        if light:
+            variants.insert(1, ("env_reset_block_placed", False, place))
+        for name, use_light, placement in variants:
+            type(env)._place, env.light_autoreset = placement, use_light
             try:
                 compiled, row = _compile(jax.jit(jax.vmap(env.reset_from)), block, keys)
             finally:
-                type(env)._place = place
+                type(env)._place, env.light_autoreset = place, light
             row.update(capacity=capacity,
                        run_s=_run_time(compiled, lambda: (block, keys), args.calls))
             report(name, row)

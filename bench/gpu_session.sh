@@ -3,7 +3,8 @@
 # (BUDGET seconds from the start, default 560) and writes to $OUT.
 #   TASK=h1_flat BENCH="4096 8192" TRAIN_ENVS=8192 bash bench/gpu_session.sh [overrides...]
 # 1. bench/throughput.py: raw env steps/s at each BENCH size, training rate at TRAIN_ENVS, for
-#    each env of BENCH_ENVS (default TASK; "h1_flat h1_rough" gives the rough/flat ratio);
+#    each env of BENCH_ENVS (default TASK; "h1_flat h1_rough" gives the rough/flat ratio),
+#    with BENCH_ARGS added to its arguments (e.g. "--resets light placed");
 # 2. train.py on TASK for the time that is left (policy.npz exported at every checkpoint);
 # 3. eval.py over EVAL_EPISODES vmapped episodes, if time remains.
 # Runs longer than one call: pass run.checkpoint_envs=false; the run directory comes back as
@@ -17,7 +18,8 @@ export JAX_DEFAULT_MATMUL_PRECISION=${PRECISION:-default}  # the networks only: 
 if [ -n "${BENCH:-}" ]; then
   timeout ${BENCH_S:-300} python3 bench/throughput.py --env ${BENCH_ENVS:-$task} \
     --num-envs $BENCH --train-envs ${TRAIN_ENVS:-8192} --train-calls 2 \
-    --precision $JAX_DEFAULT_MATMUL_PRECISION --out $OUT/bench.json "$@" 2>&1 | grep -v -i warp
+    --precision $JAX_DEFAULT_MATMUL_PRECISION ${BENCH_ARGS:-} --out $OUT/bench.json "$@" 2>&1 \
+    | grep -v -i warp
   echo "bench done, $(left) s left"
 fi
 run=/tmp/run; eval_s=${EVAL_S:-70}

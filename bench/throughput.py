@@ -15,6 +15,9 @@ physics. train_compile_s: tracing, lowering and compiling the jitted training ca
 also gets ``*_over_<first env>``: its raw and training rates divided by the first env's at the
 same batch size and precision, measured in the same process.
 
+--resets light placed: the training rate with each auto-reset placement (RobotEnv.
+light_autoreset), beside one raw rate.
+
 --devices D1 D2 ...: weak scaling. --num-envs is then the batch per device; each count D trains
 D x num_envs envs data-parallel on a mesh of the first D devices, and
 scaling_efficiency = rate(D) / (D x rate(first count) / first count).
@@ -121,6 +124,10 @@ def main() -> int:
     parser.add_argument("--compilation-cache", type=Path, default=None,
                         help="write the compiled programs to this persistent cache folder "
                         "(compile times are cold only while it is empty); default: no cache")
+    parser.add_argument("--resets", nargs="+", default=[None], choices=["light", "placed"],
+                        help="auto-reset placements to compare in training: light (poses.Poses, "
+                        "a velocity task's default) or placed (MJX kinematics, com and "
+                        "contacts); the raw rate is measured once for both")
     parser.add_argument("overrides", nargs="*", help="config overrides, as for train.py")
     parser.add_argument("--out", type=Path, help="also write the JSON here")
     args = parser.parse_args()
@@ -136,16 +143,20 @@ def main() -> int:
     if args.compilation_cache:
         experiment.enable_compilation_cache(str(args.compilation_cache))
     device = jax.devices()[0]
-    results = []
+    results, raw = [], {}
     counts = args.devices or [None]
-    for precision, env_name, n, d in itertools.product(args.precision, args.env, args.num_envs,
-                                                       counts):
+    for precision, env_name, n, d, resets in itertools.product(
+            args.precision, args.env, args.num_envs, counts, args.resets):
         jax.config.update("jax_default_matmul_precision", precision)
         config = cfglib.override(experiment.default_config(env_name), args.overrides)
         total = n * (d or 1)
         ppo = dataclasses.replace(config.ppo, num_envs=total)
         env = experiment.build_env(config)
-        row = {"env": env_name, "num_envs": total, "precision": precision,
+        if resets is not None:
+            if resets == "light" and not env.light_autoreset:
+                raise SystemExit(f"error: {env_name} has no light auto-resets")
+            env.light_autoreset = resets == "light"
+        row = {"env": env_name, "resets": "light" if env.light_autoreset else "placed", "num_envs": total, "precision": precision,
                "physics_matmul_precision": config.env.physics.matmul_precision or precision,
                "learner_matmul_precision": config.ppo.matmul_precision or precision,
                "device": device.device_kind, "platform": device.platform,
@@ -154,20 +165,24 @@ def main() -> int:
         if d is not None:
             row.update(devices=d, envs_per_device=n)
         if not args.no_raw:
-            row.update(raw_rate(env, total, args.raw_steps, args.repeats))
+            key = (precision, env_name, total)
+            if key not in raw:  # resets do not run in the raw program
+                raw[key] = raw_rate(env, total, args.raw_steps, args.repeats)
+            row.update(raw[key])
         if not args.no_train and (args.train_envs is None or n in args.train_envs):
             row.update(train_rate(env, ppo, args.train_calls, d))
             if "raw_env_steps_per_s" in row:
                 row["train_over_raw"] = row["train_env_steps_per_s"] / row["raw_env_steps_per_s"]
         base = next((r for r in results if r["env"] == args.env[0] and r["num_envs"] == total
-                     and r["precision"] == precision), None)
+                     and r["precision"] == precision and r["resets"] == row["resets"]), None)
         if base is not None and env_name != args.env[0]:
             for key in ("raw_env_steps_per_s", "train_env_steps_per_s"):
                 if key in row and key in base:
                     row[f"{key.split('_env')[0]}_over_{args.env[0]}"] = row[key] / base[key]
         first = next((r for r in results if r.get("devices") == counts[0]
                       and r["env"] == env_name and r["precision"] == precision
-                      and r.get("envs_per_device") == n), None)
+                      and r.get("envs_per_device") == n and r["resets"] == row["resets"]),
+                     None)
         if d is not None and first is not None and "train_env_steps_per_s" in row:
             per_device = first["train_env_steps_per_s"] / counts[0]
             row["scaling_efficiency"] = row["train_env_steps_per_s"] / (d * per_device)

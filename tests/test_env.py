@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from env_helpers import light_and_placed
 from jaxloco.sim.env import SimInfo
 from jaxloco.tasks.velocity import VelocityInfo
 
@@ -150,8 +151,9 @@ def test_non_finite_state_terminates_with_finite_outputs(jit_env):
 
 
 def test_reset_placement_observes_like_a_full_forward(rollout, flat_env):
-    """Resets compute kinematics, com and contacts only (RobotEnv._place): whatever the
-    observation reads must equal what the full mjx.forward gives, here on stepped states
+    """Placed resets (``reset``, and a task's auto-resets without light_autoreset) compute
+    kinematics, com and contacts only (RobotEnv._place): whatever the observation reads
+    must equal what the full mjx.forward gives, here on stepped states
     (feet on the ground, joints moving) so that contacts and body velocities matter."""
     from mujoco import mjx
 
@@ -172,6 +174,31 @@ def test_reset_placement_observes_like_a_full_forward(rollout, flat_env):
     assert np.any(np.asarray(full["privileged_state"])[start:start + 2] == 1.0)  # touching
     for key in ("state", "privileged_state"):
         np.testing.assert_array_equal(np.asarray(light[key]), np.asarray(full[key]))
+
+
+def test_light_autoreset_observes_like_a_placed_reset():
+    """A velocity task's auto-reset reads the new pose's feet and torso from poses.Poses, not
+    MJX's kinematics and contacts: its observations, policy and critic, are those of the
+    placed reset, feet contacts included (joint noise puts some feet on the ground)."""
+    import dataclasses
+
+    from envs import h1_flat
+    from jaxloco.sim.env import ResetConfig
+
+    env = h1_flat.TASK.make(dataclasses.replace(h1_flat.default_config(),
+                                                reset=ResetConfig(joint_pos_noise=0.1)))
+    keys = jax.random.split(jax.random.PRNGKey(3), 16)
+    states = jax.jit(jax.vmap(env.reset))(keys)
+    light, placed = light_and_placed(env, states, keys)
+    start = env.observation_size["state"][0]  # the critic's extras: feet_contact first
+    touching = np.asarray(placed.obs["privileged_state"])[:, start:start + 2]
+    assert 0 < touching.mean() < 1
+    for key in ("state", "privileged_state"):
+        np.testing.assert_allclose(light.obs[key], placed.obs[key], atol=1e-5)
+    # MJX's kinematics writes the base quaternion back normalised; a light reset leaves it
+    # as drawn (unit to float rounding) for the next step's kinematics to normalise
+    np.testing.assert_allclose(light.pipeline_state.qpos, placed.pipeline_state.qpos,
+                               atol=1e-6)
 
 
 def test_step_returns_the_kinematics_of_the_state_it_reached(flat_env, rollout):

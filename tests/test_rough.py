@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from env_helpers import light_and_placed
 from envs import h1_rough
 from jaxloco.sim import terrain as T
 
@@ -258,3 +259,23 @@ def test_non_finite_state_keeps_the_height_scan_finite(rough, stepped):
     assert np.all(np.isfinite(s.reward))
     for name, value in s.metrics.items():
         assert np.all(np.isfinite(value)), name
+
+
+def test_light_autoreset_on_terrain_observes_like_a_placed_reset(rough, stepped):
+    """On the height field the light auto-reset's observations equal the placed reset's, but
+    for a foot contact that MJX's closest points find on a slope or a step edge where the
+    ground straight under the foot's spheres is lower: rare, and never the other way."""
+    env = rough[0]
+    states = jax.tree.map(lambda x: jnp.repeat(x, 32, axis=0), stepped)  # 128 resets
+    keys = jax.random.split(jax.random.PRNGKey(5), 128)
+    light, placed = light_and_placed(env, states, keys)
+    np.testing.assert_allclose(light.obs["state"], placed.obs["state"], atol=1e-4)
+    start = env.observation_size["state"][0]
+    feet = slice(start, start + env.robot.num_feet)
+    lc = np.asarray(light.obs["privileged_state"])[:, feet]
+    pc = np.asarray(placed.obs["privileged_state"])[:, feet]
+    assert np.all(lc <= pc) and (lc == pc).mean() >= 0.95
+    rest = np.ones(light.obs["privileged_state"].shape[1], bool)
+    rest[feet] = False
+    np.testing.assert_allclose(np.asarray(light.obs["privileged_state"])[:, rest],
+                               np.asarray(placed.obs["privileged_state"])[:, rest], atol=1e-4)

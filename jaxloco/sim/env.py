@@ -36,6 +36,7 @@ from jaxloco import math as jmath
 from jaxloco import precision
 from jaxloco.robots import get_robot
 from jaxloco.sim import hfield_contact
+from jaxloco.sim import poses as P
 from jaxloco.sim import randomization as dr
 from jaxloco.sim import robot as rb
 from jaxloco.sim import terrain as T
@@ -99,18 +100,43 @@ _NO_RANDOMIZATION = dr.RandomizationConfig(**{
     if f.name.endswith("_enabled")})
 
 
-def _lowest_point_fn(model: mujoco.MjModel, geoms: np.ndarray):
-    """Function (geom_xpos [G,3], geom_xmat [G,3,3]) -> lowest z over the given geoms."""
+def _lowest_points_fn(model: mujoco.MjModel, geoms: np.ndarray):
+    """Function (xpos [G,3], xmat [G,3,3] of the given geoms) -> [G] lowest z of each."""
     types = [int(model.geom_type[g]) for g in geoms]
     sizes = model.geom_size[geoms].astype(np.float32)
 
     def lowest(xpos: jax.Array, xmat: jax.Array) -> jax.Array:
         if not types:
-            return jnp.asarray(jnp.inf)
-        return jnp.min(jnp.stack([rb.lowest_z(kind, size, xpos[g, 2], xmat[g, 2, :], jnp)
-                                  for g, kind, size in zip(geoms, types, sizes)]))
+            return jnp.zeros(0)
+        return jnp.stack([rb.lowest_z(kind, size, xpos[i, 2], xmat[i, 2, :], jnp)
+                          for i, (kind, size) in enumerate(zip(types, sizes))])
 
     return lowest
+
+
+def _support_points(model: mujoco.MjModel, geoms: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Spheres that bound each primitive geom from below: a sphere's centre, a capsule's two
+    end spheres, a box's eight corners (radius 0). Returns (local points [P, 3] in the geom
+    frame, radii [P], index into ``geoms`` [P])."""
+    local, radius, index = [], [], []
+    for i, g in enumerate(geoms):
+        kind, size = int(model.geom_type[g]), model.geom_size[g]
+        if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+            pts, r = [np.zeros(3)], size[0]
+        elif kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+            pts, r = [np.array([0.0, 0.0, -size[1]]), np.array([0.0, 0.0, size[1]])], size[0]
+        elif kind == mujoco.mjtGeom.mjGEOM_BOX:
+            pts = [np.array(c) * size for c in np.ndindex(2, 2, 2)]
+            pts, r = [2 * p - size for p in pts], 0.0
+        else:
+            raise ValueError(f"geom {model.geom(g).name!r} (type {kind}) is not a box, capsule "
+                             "or sphere")
+        local += pts
+        radius += [r] * len(pts)
+        index += [i] * len(pts)
+    return (np.asarray(local, np.float32), np.asarray(radius, np.float32),
+            np.asarray(index))
 
 
 class RobotEnv(Env):
@@ -128,6 +154,10 @@ class RobotEnv(Env):
     """Privileged terms appended, noise-free, to the clean policy observation for the critic."""
     max_init_level: int = 0
     """Highest terrain level of a first episode (tasks with a curriculum raise it)."""
+    light_autoreset: bool = False
+    """Auto-resets (``reset_from``) place the new pose with ``poses.Poses`` (the feet and the
+    torso only) instead of the MJX kinematics, centre of mass and contacts: for a task whose
+    reset observation reads nothing else of the pose (see ``_rest_quantities``)."""
 
     def __init__(self, config: SimConfig, *, visual: bool = False):
         self.config = config
@@ -154,9 +184,16 @@ class RobotEnv(Env):
         self.n_substeps = int(round(substeps))
         self.episode_steps = int(round(config.episode_length_s / config.ctrl_dt))
         self.spawn_height = rb.standing_height(self.robot, self.mj_model, self.ids) + 0.005
-        self._torso_lowest = _lowest_point_fn(self.mj_model, self.ids.torso_geoms)
+        self._torso_lowest = _lowest_points_fn(self.mj_model, self.ids.torso_geoms)
         self._base_rootid = int(self.mj_model.body_rootid[self.ids.base_body])
         self._foot_bodies = self.mj_model.site_bodyid[self.ids.foot_sites]
+        self._foot_geoms = np.concatenate(self.ids.foot_geoms)
+        self._foot_of_geom = np.concatenate([np.full(len(g), i)
+                                             for i, g in enumerate(self.ids.foot_geoms)])
+        self._foot_points = _support_points(self.mj_model, self._foot_geoms)
+        self._poses = P.Poses(self.mj_model, [
+            *self._foot_bodies, *self.mj_model.geom_bodyid[self._foot_geoms],
+            *self.mj_model.geom_bodyid[self.ids.torso_geoms]])
         self.masks = {g: jnp.asarray(self.robot.group_mask(g))
                       for g in ("all", *self.robot.groups)}
         self.default_pose = jnp.asarray(self.robot.array("default_pose"))
@@ -272,7 +309,7 @@ class RobotEnv(Env):
         """The next episode of an env whose episode ended in ``state``: a fresh reset, with
         the curricula moved on from how that episode went."""
         k_cur, rng = jax.random.split(rng)
-        return self._reset(rng, self.next_curriculum(state, k_cur))
+        return self._reset(rng, self.next_curriculum(state, k_cur), light=self.light_autoreset)
 
     def curriculum_state(self, state: State) -> dict[str, jax.Array]:
         """What an env's next episode inherits from its past ones (the terrain tile and
@@ -320,11 +357,15 @@ class RobotEnv(Env):
 
     # ----------------------------------------------------------------- reset and step
 
-    def _reset(self, rng: jax.Array, curriculum: dict[str, jax.Array]) -> State:
+    def _reset(self, rng: jax.Array, curriculum: dict[str, jax.Array], light: bool = False
+               ) -> State:
         with self.physics_scope():
-            return self._fresh(rng, curriculum)
+            return self._fresh(rng, curriculum, light)
 
-    def _fresh(self, rng: jax.Array, curriculum: dict[str, jax.Array]) -> State:
+    def _fresh(self, rng: jax.Array, curriculum: dict[str, jax.Array], light: bool) -> State:
+        """A new episode. light: the pose's quantities from ``_rest_quantities``, and the
+        pipeline state's derived fields (body poses, contacts) left at the model's initial
+        ones, since the next ``mjx.step`` recomputes them all from qpos and qvel."""
         cfg = self.config
         rng, k_xy, k_yaw, k_q, k_rand, k_push, k_task = jax.random.split(rng, 7)
         level = curriculum["terrain_level"].astype(jnp.int32)
@@ -352,9 +393,12 @@ class RobotEnv(Env):
             push_time_left=self._push_interval(k_push), origin=origin, terrain_level=level,
             terrain_type=kind, rand=rand)
         data, scene = self._scene_reset(jax.random.fold_in(k_task, 1), data, sim, curriculum)
-        data = self._place(self._model(rand), data)
-        info, obs = self._task_reset(k_task, data, self._quantities(data), sim, curriculum,
-                                     scene)
+        if light:
+            q = self._rest_quantities(data)
+        else:
+            data = self._place(self._model(rand), data)
+            q = self._quantities(data)
+        info, obs = self._task_reset(k_task, data, q, sim, curriculum, scene)
         zero = jnp.zeros(())
         metrics = {name: zero for name in self.metric_names()}
         return State(pipeline_state=data, obs=obs, reward=zero, done=zero, metrics=metrics,
@@ -485,10 +529,6 @@ class RobotEnv(Env):
 
     def _quantities(self, data: mjx.Data) -> dict[str, jax.Array]:
         """Physical quantities of the robot that observations, rewards and terminations read."""
-        quat = data.qpos[3:7]
-        rot = jmath.quat_to_mat(quat)
-        yaw = jmath.yaw_of(quat)
-        ang_vel = data.qvel[3:6]  # the free joint's angular velocity is in the base frame
         base = self.ids.base_body
         # Isaac Lab's root_lin_vel_w is the root body's centre-of-mass velocity; the free
         # joint's qvel[0:3] is the velocity of the base frame's origin.
@@ -499,6 +539,40 @@ class RobotEnv(Env):
         near = contact.dist < self.config.contact_tolerance
         feet_contact = jnp.stack([jnp.any(near & jnp.isin(contact.geom, geoms).any(axis=-1))
                                   for geoms in self.ids.foot_geoms])
+        torso = self._torso_lowest(data.geom_xpos[self.ids.torso_geoms],
+                                   data.geom_xmat[self.ids.torso_geoms])
+        return self._assemble(data, com_vel, feet_pos, feet_vel, feet_contact, torso)
+
+    def _rest_quantities(self, data: mjx.Data) -> dict[str, jax.Array]:
+        """``_quantities`` of a new pose at rest (qvel = 0, as every reset starts) from qpos
+        alone: every velocity is zero; the feet and torso come from ``poses.Poses``; a foot
+        is in contact when one of its shapes' support spheres (``_support_points``) is within
+        ``contact_tolerance`` of the ground straight under its centre. On a plane that is the
+        distance MJX's plane contacts measure; on a height field it stands in for the
+        collider's closest points, which a slope or a step edge under a foot brings nearer
+        (a reset stands the feet 5 mm above the highest ground under them)."""
+        poses = self._poses(data.qpos)
+        feet_pos = self._poses.site_pos(poses, self.ids.foot_sites)
+        xpos, xmat = self._poses.geom_pose(poses, self._foot_geoms)
+        local, radius, geom = self._foot_points
+        points = xpos[geom] + jnp.einsum("pij,pj->pi", xmat[geom], local)
+        gap = points[:, 2] - radius - self.ground_height(points[:, :2])
+        near = gap < self.config.contact_tolerance
+        feet_contact = jnp.stack([jnp.any(near[self._foot_of_geom[geom] == i])
+                                  for i in range(self.robot.num_feet)])
+        torso = self._torso_lowest(*self._poses.geom_pose(poses, self.ids.torso_geoms))
+        zero = jnp.zeros(3)
+        return self._assemble(data, zero, feet_pos, jnp.zeros_like(feet_pos), feet_contact,
+                              torso)
+
+    def _assemble(self, data: mjx.Data, com_vel: jax.Array, feet_pos: jax.Array,
+                  feet_vel: jax.Array, feet_contact: jax.Array, torso_lowest: jax.Array
+                  ) -> dict[str, jax.Array]:
+        """The quantities' dict: what comes of qpos, qvel, qacc and ctrl, and the rest."""
+        quat = data.qpos[3:7]
+        rot = jmath.quat_to_mat(quat)
+        yaw = jmath.yaw_of(quat)
+        ang_vel = data.qvel[3:6]  # the free joint's angular velocity is in the base frame
         ground = self.ground_height(data.qpos[0:2])
         return {
             "rot": rot, "yaw": yaw,
@@ -515,7 +589,7 @@ class RobotEnv(Env):
             "torque": data.ctrl,
             "feet_pos": feet_pos, "feet_vel": feet_vel, "feet_contact": feet_contact,
             "feet_height": feet_pos[:, 2] - self.ground_height(feet_pos[:, :2]),
-            "torso_lowest": self._torso_lowest(data.geom_xpos, data.geom_xmat) - ground,
+            "torso_lowest": jnp.min(torso_lowest, initial=jnp.inf) - ground,
         }
 
     def ground_height(self, xy: jax.Array) -> jax.Array:

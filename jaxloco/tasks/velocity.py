@@ -189,6 +189,8 @@ class VelocityInfo:
 class VelocityTask(RobotEnv):
     """Track a commanded planar velocity and yaw rate, on a plane or a height field."""
 
+    light_autoreset = True  # a reset's observation reads only the feet and the torso
+
     def __init__(self, config: VelocityConfig = VelocityConfig(), **kwargs):
         super().__init__(config, **kwargs)
         n, feet = self.robot.num_joints, self.robot.num_feet

@@ -1,0 +1,16 @@
+"""Helpers the env tests share."""
+
+import jax
+
+
+def light_and_placed(env, states, keys):
+    """The vmapped ``reset_from`` of ``states`` as auto-resets run it (light) and with the
+    pose placed by MJX's kinematics, com and contacts instead, same keys."""
+    assert env.light_autoreset
+    light = jax.jit(jax.vmap(env.reset_from))(states, keys)
+    env.light_autoreset = False
+    try:
+        placed = jax.jit(jax.vmap(env.reset_from))(states, keys)
+    finally:
+        env.light_autoreset = True
+    return light, placed
