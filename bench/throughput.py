@@ -156,7 +156,8 @@ def main() -> int:
             if resets == "light" and not env.light_autoreset:
                 raise SystemExit(f"error: {env_name} has no light auto-resets")
             env.light_autoreset = resets == "light"
-        row = {"env": env_name, "resets": "light" if env.light_autoreset else "placed", "num_envs": total, "precision": precision,
+        row = {"env": env_name, "resets": "light" if env.light_autoreset else "placed",
+               "num_envs": total, "precision": precision,
                "physics_matmul_precision": config.env.physics.matmul_precision or precision,
                "learner_matmul_precision": config.ppo.matmul_precision or precision,
                "device": device.device_kind, "platform": device.platform,
@@ -174,7 +175,8 @@ def main() -> int:
             if "raw_env_steps_per_s" in row:
                 row["train_over_raw"] = row["train_env_steps_per_s"] / row["raw_env_steps_per_s"]
         base = next((r for r in results if r["env"] == args.env[0] and r["num_envs"] == total
-                     and r["precision"] == precision and r["resets"] == row["resets"]), None)
+                     and r["precision"] == precision and r["resets"] == row["resets"]),
+                    None)
         if base is not None and env_name != args.env[0]:
             for key in ("raw_env_steps_per_s", "train_env_steps_per_s"):
                 if key in row and key in base:

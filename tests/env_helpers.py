@@ -13,4 +13,7 @@ def light_and_placed(env, states, keys):
         placed = jax.jit(jax.vmap(env.reset_from))(states, keys)
     finally:
         env.light_autoreset = True
+    # what only a light reset leaves unset: the body poses (mjx.make_data's zeros)
+    assert not jax.numpy.any(light.pipeline_state.site_xpos)
+    assert jax.numpy.all(jax.numpy.any(placed.pipeline_state.site_xpos, axis=(1, 2)))
     return light, placed

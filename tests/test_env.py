@@ -199,6 +199,24 @@ def test_light_autoreset_observes_like_a_placed_reset():
     # as drawn (unit to float rounding) for the next step's kinematics to normalise
     np.testing.assert_allclose(light.pipeline_state.qpos, placed.pipeline_state.qpos,
                                atol=1e-6)
+    # evaluation sets commands on fresh states: a light one reads as the placed one
+    command = jnp.tile(jnp.array([0.5, -0.2, 0.3]), (16, 1))
+    set_light, set_placed = (jax.jit(jax.vmap(env.with_command))(s, command)
+                             for s in (light, placed))
+    for key in ("state", "privileged_state"):
+        np.testing.assert_allclose(set_light.obs[key], set_placed.obs[key], atol=1e-5)
+
+
+def test_light_autoreset_refuses_a_task_with_its_own_scene_or_quantities():
+    from envs import h1_flat
+    from jaxloco.tasks.velocity import VelocityTask
+
+    class WithScene(VelocityTask):
+        def _scene_reset(self, rng, data, sim, curriculum):
+            return data, None
+
+    with pytest.raises(TypeError, match="WithScene: light_autoreset with its own _scene_reset"):
+        WithScene(h1_flat.default_config())
 
 
 def test_step_returns_the_kinematics_of_the_state_it_reached(flat_env, rollout):

@@ -59,6 +59,8 @@ SLIDER = """
       <geom type="box" size="0.1 0.1 0.1"/>
       <body name="arm" pos="0.1 0 0.2" quat="0.7 0.7 0 0">
         <joint name="pivot" type="hinge" axis="0 1 1" pos="0.05 0.02 -0.1" ref="0.4"/>
+        <joint name="reach" type="slide" axis="0.3 0 1" ref="-0.1"/>
+        <joint name="twist" type="hinge" axis="1 0 0" pos="-0.03 0.04 0.06"/>
         <geom name="tip" type="capsule" size="0.02 0.1" pos="0 0 0.1" quat="0.5 0.5 0.5 0.5"/>
         <site name="end" pos="0.01 0.02 0.2"/>
       </body>
@@ -68,11 +70,12 @@ SLIDER = """
 """
 
 
-def test_slide_joint_and_an_off_centre_hinge_with_a_reference():
+def test_slide_joints_and_off_centre_hinges_with_references_in_one_body():
     model = mujoco.MjModel.from_xml_string(SLIDER)
     walker = P.Poses(model, [model.body("arm").id])
     data = mujoco.MjData(model)
-    for q in ([0.0, 0.4], [0.3, -1.2], [-0.5, 2.0]):  # qpos0 of the pivot is its ref, 0.4
+    # qpos0 of each joint is its ref: pivot 0.4, reach -0.1; the arm has three joints
+    for q in ([0.0, 0.4, -0.1, 0.0], [0.3, -1.2, 0.2, 0.7], [-0.5, 2.0, -0.3, -2.5]):
         data.qpos[:] = q
         mujoco.mj_kinematics(model, data)
         poses = walker(jnp.asarray(q, jnp.float32))

@@ -274,7 +274,8 @@ def test_light_autoreset_on_terrain_observes_like_a_placed_reset(rough, stepped)
     feet = slice(start, start + env.robot.num_feet)
     lc = np.asarray(light.obs["privileged_state"])[:, feet]
     pc = np.asarray(placed.obs["privileged_state"])[:, feet]
-    assert np.all(lc <= pc) and (lc == pc).mean() >= 0.95
+    assert np.all(lc <= pc) and pc.sum() >= 10  # never an extra contact; some real ones
+    assert (pc - lc).sum() <= 0.1 * pc.sum()  # misses few
     rest = np.ones(light.obs["privileged_state"].shape[1], bool)
     rest[feet] = False
     np.testing.assert_allclose(np.asarray(light.obs["privileged_state"])[:, rest],

@@ -43,6 +43,8 @@ from jaxloco.sim import terrain as T
 
 HFIELD_CONTACTS = ("closest", "mjx")
 """Choices of ``PhysicsConfig.hfield_contacts``."""
+CAPSULE_POINTS = 9
+"""Spheres along a foot capsule's axis in a light reset's contact test (``_rest_quantities``)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -114,28 +116,18 @@ def _lowest_points_fn(model: mujoco.MjModel, geoms: np.ndarray):
     return lowest
 
 
-def _support_points(model: mujoco.MjModel, geoms: np.ndarray
+def _support_points(model: mujoco.MjModel, geoms: np.ndarray, capsule_points: int
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Spheres that bound each primitive geom from below: a sphere's centre, a capsule's two
-    end spheres, a box's eight corners (radius 0). Returns (local points [P, 3] in the geom
-    frame, radii [P], index into ``geoms`` [P])."""
+    """``robot.support_spheres`` of each of ``geoms``: (centres [P, 3] in their geom's frame,
+    radii [P], index into ``geoms`` [P])."""
     local, radius, index = [], [], []
     for i, g in enumerate(geoms):
-        kind, size = int(model.geom_type[g]), model.geom_size[g]
-        if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
-            pts, r = [np.zeros(3)], size[0]
-        elif kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
-            pts, r = [np.array([0.0, 0.0, -size[1]]), np.array([0.0, 0.0, size[1]])], size[0]
-        elif kind == mujoco.mjtGeom.mjGEOM_BOX:
-            pts = [np.array(c) * size for c in np.ndindex(2, 2, 2)]
-            pts, r = [2 * p - size for p in pts], 0.0
-        else:
-            raise ValueError(f"geom {model.geom(g).name!r} (type {kind}) is not a box, capsule "
-                             "or sphere")
-        local += pts
-        radius += [r] * len(pts)
-        index += [i] * len(pts)
-    return (np.asarray(local, np.float32), np.asarray(radius, np.float32),
+        points, r = rb.support_spheres(int(model.geom_type[g]), model.geom_size[g],
+                                       capsule_points)
+        local.append(points)
+        radius += [r] * len(points)
+        index += [i] * len(points)
+    return (np.concatenate(local).astype(np.float32), np.asarray(radius, np.float32),
             np.asarray(index))
 
 
@@ -157,7 +149,8 @@ class RobotEnv(Env):
     light_autoreset: bool = False
     """Auto-resets (``reset_from``) place the new pose with ``poses.Poses`` (the feet and the
     torso only) instead of the MJX kinematics, centre of mass and contacts: for a task whose
-    reset observation reads nothing else of the pose (see ``_rest_quantities``)."""
+    reset observation reads nothing else of the pose, and which neither adds bodies to place
+    (``_scene_reset``) nor quantities (``_quantities``); see ``_rest_quantities``."""
 
     def __init__(self, config: SimConfig, *, visual: bool = False):
         self.config = config
@@ -190,7 +183,13 @@ class RobotEnv(Env):
         self._foot_geoms = np.concatenate(self.ids.foot_geoms)
         self._foot_of_geom = np.concatenate([np.full(len(g), i)
                                              for i, g in enumerate(self.ids.foot_geoms)])
-        self._foot_points = _support_points(self.mj_model, self._foot_geoms)
+        self._foot_points = _support_points(self.mj_model, self._foot_geoms, CAPSULE_POINTS)
+        if self.light_autoreset:
+            own = [name for name in ("_scene_reset", "_quantities")
+                   if getattr(type(self), name) is not getattr(RobotEnv, name)]
+            if own:
+                raise TypeError(f"{type(self).__name__}: light_autoreset with its own "
+                                f"{' and '.join(own)} (a light reset would not see them)")
         self._poses = P.Poses(self.mj_model, [
             *self._foot_bodies, *self.mj_model.geom_bodyid[self._foot_geoms],
             *self.mj_model.geom_bodyid[self.ids.torso_geoms]])
@@ -364,8 +363,8 @@ class RobotEnv(Env):
 
     def _fresh(self, rng: jax.Array, curriculum: dict[str, jax.Array], light: bool) -> State:
         """A new episode. light: the pose's quantities from ``_rest_quantities``, and the
-        pipeline state's derived fields (body poses, contacts) left at the model's initial
-        ones, since the next ``mjx.step`` recomputes them all from qpos and qvel."""
+        pipeline state's derived fields (body poses, contacts) left at ``mjx.make_data``'s
+        zeros, since the next ``mjx.step`` recomputes them all from qpos and qvel."""
         cfg = self.config
         rng, k_xy, k_yaw, k_q, k_rand, k_push, k_task = jax.random.split(rng, 7)
         level = curriculum["terrain_level"].astype(jnp.int32)
@@ -545,12 +544,15 @@ class RobotEnv(Env):
 
     def _rest_quantities(self, data: mjx.Data) -> dict[str, jax.Array]:
         """``_quantities`` of a new pose at rest (qvel = 0, as every reset starts) from qpos
-        alone: every velocity is zero; the feet and torso come from ``poses.Poses``; a foot
-        is in contact when one of its shapes' support spheres (``_support_points``) is within
+        alone: every velocity is zero; the feet and the torso shapes come from
+        ``poses.Poses``; a foot is in contact when one of its shapes' support spheres
+        (``robot.support_spheres``, ``CAPSULE_POINTS`` along a capsule) is within
         ``contact_tolerance`` of the ground straight under its centre. On a plane that is the
-        distance MJX's plane contacts measure; on a height field it stands in for the
-        collider's closest points, which a slope or a step edge under a foot brings nearer
-        (a reset stands the feet 5 mm above the highest ground under them)."""
+        distance MJX's plane contacts measure. On a height field the collider's closest
+        points can be nearer, on a slope or a step edge, so a few contacts are missed
+        (``bench/light_reset.py``: 1 of 34 on h1_rough's tiles, 2 of 30 on g1_rough's), never
+        added. A reset stands the robot 5 mm above the highest ground of a cross around its
+        spawn point."""
         poses = self._poses(data.qpos)
         feet_pos = self._poses.site_pos(poses, self.ids.foot_sites)
         xpos, xmat = self._poses.geom_pose(poses, self._foot_geoms)

@@ -1,10 +1,12 @@
 """World poses of a few chosen bodies, their sites and geoms, from qpos alone.
 
-An auto-reset reads the feet and the torso of a new pose (the critic's foot heights and
-contacts, the torso's lowest point) and nothing else of its kinematics. ``mjx.kinematics``
-computes every body, and in an auto-reset block it is most of what XLA compiles: on the
-CPU, 4.6 s of the 6.4 s an H1 reset block took (``bench/compile_time.py``). ``Poses`` walks
-only the chosen bodies' ancestors, with MuJoCo's own rules (``mj_kinematics``):
+A velocity task's auto-reset observes the feet of a new pose (the critic's foot heights and
+contacts) and nothing else of its kinematics. ``mjx.kinematics`` computes every body, and
+in an auto-reset block it was most of what XLA compiled: on the 2-core CPU, an h1_flat
+block of 128 envs compiled in 8.5 s with it and in 2.1 s with no placement at all (an
+experiment, not a shipped variant; ``bench/compile_time.py`` times the shipped ones).
+``Poses`` walks only the chosen bodies' ancestors, with MuJoCo's own rules
+(``mj_kinematics``):
 
 - a body with a free joint is at (qpos[0:3], qpos[3:7]);
 - otherwise it is at its parent's pose times (body_pos, body_quat), and then each of its
@@ -78,12 +80,12 @@ class Poses:
             for j in joints:
                 adr, kind = int(m.jnt_qposadr[j]), m.jnt_type[j]
                 axis = m.jnt_axis[j].astype(np.float32)
-                angle = qpos[adr] - self._qpos0[adr]
+                q = qpos[adr] - self._qpos0[adr]  # a distance (slide) or an angle (hinge)
                 if kind == mujoco.mjtJoint.mjJNT_SLIDE:
-                    pos = pos + jmath.quat_to_mat(quat) @ axis * angle
+                    pos = pos + jmath.quat_to_mat(quat) @ axis * q
                 elif kind == mujoco.mjtJoint.mjJNT_HINGE:
                     anchor = pos + jmath.quat_to_mat(quat) @ m.jnt_pos[j].astype(np.float32)
-                    half = angle / 2
+                    half = q / 2
                     local = jnp.concatenate([jnp.cos(half)[None], jnp.sin(half) * axis])
                     quat = _quat_mul(quat, local)
                     pos = anchor - jmath.quat_to_mat(quat) @ m.jnt_pos[j].astype(np.float32)

@@ -354,6 +354,23 @@ def lowest_z(kind: int, size, z, rot_z, xp=np):
     raise ValueError(f"geom type {kind} is not a box, capsule or sphere")
 
 
+def support_spheres(kind: int, size, capsule_points: int = 2) -> tuple[np.ndarray, float]:
+    """Spheres (centres [P, 3] in the geom frame, one radius) whose union bounds a primitive
+    geom from below: a sphere itself; a capsule's spheres at ``capsule_points`` evenly spaced
+    points of its axis, ends included; a box's eight corners (radius 0). The lowest of them
+    is ``lowest_z``'s point."""
+    size = np.asarray(size, np.float64)
+    if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+        return np.zeros((1, 3)), float(size[0])
+    if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+        along = np.linspace(-size[1], size[1], max(capsule_points, 2))
+        return np.stack([np.zeros_like(along), np.zeros_like(along), along], -1), float(size[0])
+    if kind == mujoco.mjtGeom.mjGEOM_BOX:
+        return np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1)
+                         for sz in (-1, 1)]) * size, 0.0
+    raise ValueError(f"geom type {kind} is not a box, capsule or sphere")
+
+
 def lowest_points(model: mujoco.MjModel, data: mujoco.MjData, geoms: np.ndarray) -> np.ndarray:
     """Lowest world z of each primitive geom (box, capsule, sphere) in ``data``'s pose."""
     return np.asarray([lowest_z(int(model.geom_type[g]), model.geom_size[g],

@@ -294,12 +294,16 @@ class VelocityTask(RobotEnv):
 
     def with_command(self, state: State, command: jax.Array) -> State:
         """``state`` with its command set to ``command`` [3] (held fixed when the heading
-        controller and resampling are off), its observation rebuilt to match (evaluation)."""
+        controller and resampling are off), its observation rebuilt to match (evaluation).
+        A state fresh from a reset is read as one at rest (``_rest_quantities``), since a light
+        auto-reset leaves its body poses and contacts unset."""
         info = state.info["task"].replace(command=jnp.asarray(command, jnp.float32))
         data, sim = state.pipeline_state, state.info["sim"]
         with precision.scope(self.config.physics.matmul_precision):
-            obs = self._observe(data, self._quantities(data), info, sim, sim.last_action,
-                                noise_key=None)
+            fresh = sim.step == sim.first_step
+            q = jax.tree.map(lambda rest, placed: jnp.where(fresh, rest, placed),
+                             self._rest_quantities(data), self._quantities(data))
+            obs = self._observe(data, q, info, sim, sim.last_action, noise_key=None)
         return state.replace(obs=obs, info={**state.info, "task": info})
 
     # ----------------------------------------------------------------- commands
