@@ -1,5 +1,6 @@
-"""poses.Poses against MuJoCo's own kinematics: the feet and torso of H1 and G1 poses, a slide
-joint and an off-centre hinge, and the refusals."""
+"""poses.Poses against MuJoCo's own kinematics: the feet and torso of H1 and G1 poses, slide
+joints and off-centre hinges in one body, and the refusals; robot.support_spheres against
+robot.lowest_z."""
 
 import jax
 import jax.numpy as jnp
@@ -7,6 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from jaxloco import math as jmath
 from jaxloco.robots import get_robot
 from jaxloco.sim import poses as P
 from jaxloco.sim import robot as rb
@@ -97,3 +99,18 @@ def test_ball_joints_and_mocap_bodies_are_refused():
         '</worldbody></mujoco>')
     with pytest.raises(ValueError, match="body 'm' is a mocap body"):
         P.Poses(mocap, [1])
+
+
+@pytest.mark.parametrize("kind,size", [(mujoco.mjtGeom.mjGEOM_SPHERE, [0.05, 0, 0]),
+                                       (mujoco.mjtGeom.mjGEOM_CAPSULE, [0.02, 0.1, 0]),
+                                       (mujoco.mjtGeom.mjGEOM_BOX, [0.1, 0.05, 0.02])])
+def test_support_spheres_reach_down_to_lowest_z(kind, size):
+    """The lowest support sphere of a shape in any orientation touches lowest_z's height."""
+    rng = np.random.default_rng(1)
+    points, radius = rb.support_spheres(int(kind), size, capsule_points=5)
+    for _ in range(10):
+        quat = rng.normal(size=4)
+        rot = np.asarray(jmath.quat_to_mat(jnp.asarray(quat / np.linalg.norm(quat))))
+        lowest = (0.7 + points @ rot[2, :]).min() - radius
+        np.testing.assert_allclose(lowest, rb.lowest_z(int(kind), np.asarray(size), 0.7,
+                                                       rot[2, :]), atol=1e-6)

@@ -189,7 +189,7 @@ class VelocityInfo:
 class VelocityTask(RobotEnv):
     """Track a commanded planar velocity and yaw rate, on a plane or a height field."""
 
-    light_autoreset = True  # a reset's observation reads only the feet and the torso
+    light_autoreset = True  # a reset's observation reads only the feet of the pose
 
     def __init__(self, config: VelocityConfig = VelocityConfig(), **kwargs):
         super().__init__(config, **kwargs)
