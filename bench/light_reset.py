@@ -1,7 +1,7 @@
 """How a light auto-reset's observation (RobotEnv.light_autoreset) compares with the placed
 reset's (MJX kinematics, com and contacts) over many resets, same keys; JSON out.
 
-    python bench/light_reset.py --env h1_rough g1_rough --resets 256
+    python bench/light_reset.py --env h1_rough g1_rough --num-resets 256
     python bench/light_reset.py --env h1_flat -- env.reset.joint_pos_noise=0.1
 
 Each reset starts from a fresh env's state on a random tile of every level and type (with
@@ -61,7 +61,7 @@ def compare(env, n: int, seed: int) -> dict:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--env", nargs="+", default=["h1_rough"])
-    parser.add_argument("--resets", type=int, default=256)
+    parser.add_argument("--num-resets", type=int, default=256)
     parser.add_argument("--seed", type=int, default=3)
     parser.add_argument("overrides", nargs="*", help="config overrides, as for train.py")
     parser.add_argument("--out", type=Path, help="also write the JSON here")
@@ -74,7 +74,7 @@ def main() -> int:
     rows = []
     for name in args.env:
         config = cfglib.override(experiment.default_config(name), args.overrides)
-        row = {"env": name, **compare(experiment.build_env(config), args.resets, args.seed)}
+        row = {"env": name, **compare(experiment.build_env(config), args.num_resets, args.seed)}
         print(json.dumps(row), flush=True)
         rows.append(row)
     write_json(args.out, rows)
