@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import io
 from pathlib import Path
 from typing import Any
 
@@ -87,7 +88,8 @@ def load(path: str | Path, env: Any, actor_hidden: tuple[int, ...], normalize: b
     if (policy.obs_clip < NORMALIZED_CLIP) != normalize:
         refuse(f"its actor reads {'normalised' if not normalize else 'raw'} observations; set "
                f"ppo.normalize_observations={str(not normalize).lower()}")
-    with np.load(path, allow_pickle=False) as f:
+    data = path.read_bytes()  # once, for the log-std and the provenance's hash
+    with np.load(io.BytesIO(data), allow_pickle=False) as f:
         if "log_std" not in f.files or f["log_std"].shape != (env.action_size,):
             refuse("the file has no action log-std of this env's action size")
         log_std = np.asarray(f["log_std"], np.float32)
@@ -95,7 +97,6 @@ def load(path: str | Path, env: Any, actor_hidden: tuple[int, ...], normalize: b
     if normalize and not count:
         refuse("the file says neither obs_count nor env_steps: how many samples its "
                "normaliser statistics stand for")
-    data = path.read_bytes()
     provenance = {"path": str(path.resolve()), "sha256": hashlib.sha256(data).hexdigest(),
                   "env": meta.get("env"), "env_steps": meta.get("env_steps")}
     return Start(policy=policy, log_std=log_std, obs_count=float(count or 0.0),
