@@ -1,6 +1,7 @@
 """Helpers the env tests share."""
 
 import jax
+import jax.numpy as jnp
 
 
 def light_and_placed(env, states, keys):
@@ -14,6 +15,6 @@ def light_and_placed(env, states, keys):
     finally:
         env.light_autoreset = True
     # what only a light reset leaves unset: the body poses (mjx.make_data's zeros)
-    assert not jax.numpy.any(light.pipeline_state.site_xpos)
-    assert jax.numpy.all(jax.numpy.any(placed.pipeline_state.site_xpos, axis=(1, 2)))
+    assert not jnp.any(light.pipeline_state.site_xpos)
+    assert jnp.all(jnp.any(placed.pipeline_state.site_xpos, axis=(1, 2)))
     return light, placed
