@@ -31,17 +31,19 @@ if [ -n "${RESUME_TAR:-}" ]; then
 else
   start_args="--env $task --run-dir $run --overwrite"  # a warm machine may keep the last one
 fi
-# If the device's own limit cuts the call short, the newest exported policy and the metrics
-# so far are already in $OUT/run: copied every 30 s (through a temporary name, never torn).
+# keep FILE...: copy each existing file to $OUT/run through a temporary name (never torn).
 mkdir -p $OUT/run
-( while sleep 30; do for f in policy.npz metrics.jsonl; do
-    [ -f $run/$f ] && cp $run/$f $OUT/run/.$f && mv $OUT/run/.$f $OUT/run/$f; done; done ) &
+keep() { for f in "$@"; do [ -f "$f" ] || continue; b=${f##*/}
+  cp "$f" "$OUT/run/.$b" && mv "$OUT/run/.$b" "$OUT/run/$b"; done; }
+# If the device's own limit cuts the call short, the newest exported policy and the metrics
+# so far are already in $OUT/run: kept every 30 s while training runs.
+( while sleep 30; do keep $run/policy.npz $run/metrics.jsonl; done ) &
 saver=$!
 timeout $train_s python3 train.py $start_args run.max_minutes=$minutes \
   run.checkpoint_every=${CKPT_EVERY:-100} "$@" 2>&1 | grep -v -i warp | tr '\r' '\n' \
   | awk 'NR%20==0 || /rror|{|}|policy|training/' | tail -40
 kill $saver 2>/dev/null; wait $saver 2>/dev/null
-cp $run/*.json* $run/*.npz $run/*.png $OUT/run/ 2>/dev/null
+keep $run/*.json* $run/*.npz $run/*.png
 # Only a run that can come back (files from $OUT: 16 MiB each) is archived: full checkpoints
 # (run.checkpoint_envs=true) are about 1 GB at 8192 envs and would only cost time here.
 if [ "$(du -sm --apparent-size --exclude tb $run | cut -f1)" -lt 16 ]; then
