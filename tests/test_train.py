@@ -69,6 +69,18 @@ def test_episode_statistics_only_where_episodes_ended():
                     {"episode/count": 3.0, "episode/return": 5.0, "train/kl": 0.2}]
 
 
+def test_runs_of_one_program_share_what_they_build(straight_run):
+    """A run in a process that already built the same program (another seed, checkpoint
+    cadence or iteration budget) reuses its env, trainer and compiled step; a change to the
+    env or the learner builds anew."""
+    built = experiment._built(tiny_config())
+    assert "init" in built[2] and len(built[2]) == 2  # straight_run's jitted init and step
+    assert experiment._built(tiny_config("run.seed=3", "ppo.num_iterations=8",
+                                         "run.checkpoint_every=4")) is built
+    assert experiment._built(tiny_config("ppo.learning_rate=0.0002")) is not built
+    assert experiment._built(tiny_config("env.rewards.feet_slide=-0.2")) is not built
+
+
 def test_resume_continues_exactly(straight_run, tmp_path):
     run_dir, _ = straight_run
     # Stop the same run after 2 iterations, then resume it to 4.

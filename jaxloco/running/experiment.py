@@ -10,6 +10,7 @@ shell over ``run``; tests call ``run`` directly with tiny configs.
 from __future__ import annotations
 
 import dataclasses
+import json
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -218,9 +219,8 @@ def run(config: ExperimentConfig, run_dir: str | Path | None = None, resume: boo
     history = _check_resume(config, run_dir) if resume else None
     if run_dir is not None and jax.process_index() == 0:  # before minutes of env building
         rundir.check(run_dir, fresh=not resume, overwrite=overwrite)
-    env = build_env(config)
+    env, trainer, programs = _built(config)
     start = None if resume else initial_policy(config, env)
-    trainer = make_train(config.ppo, env, device_mesh(config))
     run_dir = Path(run_dir) if run_dir is not None else rundir.new_run_dir(config.env_name)
     if not quiet:  # after every check: a refused run prints nothing but its error
         devices = trainer.mesh.size if trainer.mesh is not None else 1
@@ -229,7 +229,43 @@ def run(config: ExperimentConfig, run_dir: str | Path | None = None, resume: boo
               f"{devices} {jax.devices()[0].platform} device(s) -> {run_dir}", flush=True)
     with rundir.claim(run_dir, fresh=not resume, overwrite=overwrite,
                       primary=jax.process_index() == 0):
-        return _train(config, run_dir, env, trainer, history, quiet, on_call, start)
+        return _train(config, run_dir, env, trainer, history, quiet, on_call, start,
+                      programs)
+
+
+# The env, trainer and compiled programs of this process's last few runs, by what they are
+# built from. A run with the same program (another seed, a resume, a rerun: the tests do this
+# dozens of times) reuses them; building and tracing MJX again costs more than the compile
+# that the persistent cache saves (h1_flat's tiny CPU run: 15 s of a warm-cache run).
+_BUILT: dict[tuple, tuple[Any, Any, dict]] = {}
+_BUILT_KEEP = 4
+
+
+def _built(config: ExperimentConfig) -> tuple[Any, Any, dict]:
+    """(env, trainer, compiled programs by input signature) for ``config``: reused when an
+    earlier run in this process had the same task, env and learner configs on the same
+    devices under the same global JAX settings. Not part of it: the run-only fields (seed,
+    checkpoints, budget, init_from) and ``ppo.num_iterations``, the loop's budget, which
+    ``make_train`` does not read (so a resume that extends a run reuses its program)."""
+    key = (config.env_name, json.dumps(cfglib.to_dict(config.env), sort_keys=True),
+           json.dumps({**cfglib.to_dict(config.ppo), "num_iterations": None}, sort_keys=True),
+           config.run.devices,
+           tuple(jax.devices()), jax.config.jax_default_matmul_precision,
+           jax.config.jax_enable_x64)
+    if key in _BUILT:
+        _BUILT[key] = _BUILT.pop(key)  # most recently used last
+    else:
+        env = build_env(config)
+        _BUILT[key] = (env, make_train(config.ppo, env, device_mesh(config)), {})
+        while len(_BUILT) > _BUILT_KEEP:
+            _BUILT.pop(next(iter(_BUILT)))
+    return _BUILT[key]
+
+
+def _signature(tree: Any) -> tuple:
+    """What a compiled program's inputs must match: the tree, shapes, dtypes, shardings."""
+    leaves, treedef = jax.tree.flatten(tree)
+    return treedef, tuple((x.shape, x.dtype, x.sharding) for x in leaves)
 
 
 def _check_resume(config: ExperimentConfig, run_dir: str | Path | None
@@ -249,17 +285,22 @@ def _check_resume(config: ExperimentConfig, run_dir: str | Path | None
 def _train(config: ExperimentConfig, run_dir: Path, env: Any, trainer: Any,
            history: tuple[list, dict] | None, quiet: bool,
            on_call: Callable[[int, dict[str, float]], None] | None,
-           start: warm_start.Start | None = None) -> dict[str, Any]:
+           start: warm_start.Start | None = None,
+           programs: dict | None = None) -> dict[str, Any]:
     """``run``'s steps inside the claimed run directory. history: (earlier resumes, this
     resume's changes) of a resume, None for a fresh run. start: what ``run.init_from``
-    starts a fresh run from (``warm_start.load``), or None."""
+    starts a fresh run from (``warm_start.load``), or None. programs: the compiled programs
+    of earlier runs of this trainer (filled here)."""
     lean = not config.run.checkpoint_envs
     lineage = _lineage(run_dir, start, history is not None)
     per_iter = trainer.steps_per_iteration
     ckpt = Checkpointer(run_dir, keep=config.run.keep_checkpoints)
     try:
         compile_start = time.time()
-        state = jax.jit(trainer.init)(jax.random.PRNGKey(config.run.seed))
+        programs = {} if programs is None else programs
+        if "init" not in programs:
+            programs["init"] = jax.jit(trainer.init)
+        state = programs["init"](jax.random.PRNGKey(config.run.seed))
         if start is not None:
             state = warm_start.apply(state, start, config.ppo.normalize_observations)
         state = trainer.place(state)
@@ -273,7 +314,10 @@ def _train(config: ExperimentConfig, run_dir: Path, env: Any, trainer: Any,
         else:
             iteration, resumes, rows = 0, [], []
             resuming.write_config(run_dir, config, resumes)
-        compiled = trainer.train_step.lower(state).compile()
+        signature = _signature(state)
+        if signature not in programs:
+            programs[signature] = trainer.train_step.lower(state).compile()
+        compiled = programs[signature]
         compile_s = time.time() - compile_start
         milestones = Milestones(config.ppo.num_envs, rows)
         wall_offset = resuming.wall_offset(rows)
