@@ -24,7 +24,7 @@ train: $(VENV)/.installed
 	$(PY) train.py $(if $(filter command line,$(origin ENV)),--env $(ENV)) $(ARGS)
 
 test: $(VENV)/.installed
-	$(PY) -m pytest -q -p no:warnings -n $(TEST_WORKERS) --dist loadfile tests
+	$(PY) -m pytest -q -p no:warnings -n $(TEST_WORKERS) --dist loadgroup tests
 
 # make eval POLICY=runs/h1_flat-.../policy.npz (or the run directory): the task is the one
 # the policy names, so a run of any task evaluates without ENV.

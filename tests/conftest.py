@@ -55,3 +55,16 @@ def compilation_cache(tmp_path_factory):
     experiment.enable_compilation_cache()
     return path
 
+
+
+# Test files that build the same programs run in one worker process, which then builds and
+# compiles each once (``experiment.run`` reuses a program across runs in a process):
+# test_faults runs test_train's TINY config. Every other file is its own group, so
+# ``--dist loadgroup`` (Makefile) hands out files as ``--dist loadfile`` would.
+SAME_WORKER = {"test_faults.py": "test_train.py"}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        name = item.path.name
+        item.add_marker(pytest.mark.xdist_group(SAME_WORKER.get(name, name)))
