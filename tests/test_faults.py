@@ -374,6 +374,7 @@ def test_run_dir_is_refused_before_the_env_is_built(tmp_path, monkeypatch):
         raise AssertionError("the env was built before the run directory was checked")
 
     monkeypatch.setattr(experiment, "build_env", build)
+    monkeypatch.setattr(experiment, "_BUILT", {})  # nothing built earlier to reuse either
     config = tiny_config()
     with pytest.raises(RunDirError, match="already holds a run"):
         experiment.run(config, taken)

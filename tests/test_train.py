@@ -69,16 +69,25 @@ def test_episode_statistics_only_where_episodes_ended():
                     {"episode/count": 3.0, "episode/return": 5.0, "train/kl": 0.2}]
 
 
-def test_runs_of_one_program_share_what_they_build(straight_run):
+def test_runs_of_one_program_share_what_they_build(straight_run, tmp_path):
     """A run in a process that already built the same program (another seed, checkpoint
     cadence or iteration budget) reuses its env, trainer and compiled step; a change to the
-    env or the learner builds anew."""
-    built = experiment._built(tiny_config())
-    assert "init" in built[2] and len(built[2]) == 2  # straight_run's jitted init and step
-    assert experiment._built(tiny_config("run.seed=3", "ppo.num_iterations=8",
-                                         "run.checkpoint_every=4")) is built
-    assert experiment._built(tiny_config("ppo.learning_rate=0.0002")) is not built
-    assert experiment._built(tiny_config("env.rewards.feet_slide=-0.2")) is not built
+    env or the learner, or to a file a path in the env config names, builds anew."""
+    env, trainer, programs = experiment._built(tiny_config())
+    assert "init" in programs and len(programs) == 2  # straight_run's jitted init and step
+    again = experiment._built(tiny_config("run.seed=3", "ppo.num_iterations=8",
+                                          "run.checkpoint_every=4"))
+    assert again[0] is env and again[1] is trainer and again[2] is programs
+    assert experiment._built(tiny_config("ppo.learning_rate=0.0002"))[1] is not trainer
+    assert experiment._built(tiny_config("env.rewards.feet_slide=-0.2"))[1] is not trainer
+    walker = tmp_path / "walker.npz"
+    walker.write_bytes(b"one")
+    read = lambda: experiment._files_read({"hierarchy": {"walker": str(walker)}, "n": 3,
+                                           "names": ("left", str(tmp_path))})
+    before = read()
+    assert [entry[0] for entry in before] == [str(walker.resolve())]  # files, not folders
+    walker.write_bytes(b"other")
+    assert read() != before
 
 
 def test_resume_continues_exactly(straight_run, tmp_path):

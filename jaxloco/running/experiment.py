@@ -237,29 +237,59 @@ def run(config: ExperimentConfig, run_dir: str | Path | None = None, resume: boo
 # built from. A run with the same program (another seed, a resume, a rerun: the tests do this
 # dozens of times) reuses them; building and tracing MJX again costs more than the compile
 # that the persistent cache saves (h1_flat's tiny CPU run: 15 s of a warm-cache run).
-_BUILT: dict[tuple, tuple[Any, Any, dict]] = {}
+_BUILT: dict[tuple, tuple[Any, Any, dict, Any]] = {}
 _BUILT_KEEP = 4
+_JAX_SETTINGS = ("jax_default_matmul_precision", "jax_enable_x64", "jax_threefry_partitionable",
+                 "jax_debug_nans", "jax_debug_infs", "jax_numpy_dtype_promotion")
+
+
+def _files_read(tree: Any) -> list[tuple[str, int, int]]:
+    """(resolved path, mtime in ns, size) of every existing file that a string in ``tree``
+    names (a walker policy, say): a file replaced between two runs is a new program."""
+    found = []
+    if isinstance(tree, dict):
+        for value in tree.values():
+            found += _files_read(value)
+    elif isinstance(tree, (list, tuple)):
+        for value in tree:
+            found += _files_read(value)
+    elif isinstance(tree, str) and tree:
+        try:
+            path = Path(tree).resolve()
+            stat = path.stat()
+        except (OSError, ValueError):
+            return found
+        if path.is_file():
+            found.append((str(path), stat.st_mtime_ns, stat.st_size))
+    return found
 
 
 def _built(config: ExperimentConfig) -> tuple[Any, Any, dict]:
     """(env, trainer, compiled programs by input signature) for ``config``: reused when an
-    earlier run in this process had the same task, env and learner configs on the same
-    devices under the same global JAX settings. Not part of it: the run-only fields (seed,
-    checkpoints, budget, init_from) and ``ppo.num_iterations``, the loop's budget, which
-    ``make_train`` does not read (so a resume that extends a run reuses its program)."""
-    key = (config.env_name, json.dumps(cfglib.to_dict(config.env), sort_keys=True),
+    earlier run in this process had the same registered task, env and learner configs
+    (with the same files behind any path in them) on the same devices under the same global
+    JAX settings. Not part of it: the run-only fields (seed, checkpoints, budget, init_from)
+    and ``ppo.num_iterations``, the loop's budget, which ``make_train`` does not read (so a
+    resume that extends a run reuses its program)."""
+    try:
+        task = get_task(config.env_name)
+    except KeyError:
+        task = None  # build_env below says what is wrong
+    env_config = cfglib.to_dict(config.env)
+    key = (config.env_name, id(task), json.dumps(env_config, sort_keys=True),
+           tuple(_files_read(env_config)),
            json.dumps({**cfglib.to_dict(config.ppo), "num_iterations": None}, sort_keys=True),
-           config.run.devices,
-           tuple(jax.devices()), jax.config.jax_default_matmul_precision,
-           jax.config.jax_enable_x64)
+           config.run.devices, tuple(jax.devices()),
+           tuple(getattr(jax.config, name) for name in _JAX_SETTINGS))
     if key in _BUILT:
         _BUILT[key] = _BUILT.pop(key)  # most recently used last
     else:
         env = build_env(config)
-        _BUILT[key] = (env, make_train(config.ppo, env, device_mesh(config)), {})
+        # the task is kept with its entry, so that its id in the key is not reused
+        _BUILT[key] = (env, make_train(config.ppo, env, device_mesh(config)), {}, task)
         while len(_BUILT) > _BUILT_KEEP:
             _BUILT.pop(next(iter(_BUILT)))
-    return _BUILT[key]
+    return _BUILT[key][:3]
 
 
 def _signature(tree: Any) -> tuple:
