@@ -239,8 +239,9 @@ def run(config: ExperimentConfig, run_dir: str | Path | None = None, resume: boo
 # that the persistent cache saves (h1_flat's tiny CPU run: 15 s of a warm-cache run).
 _BUILT: dict[tuple, tuple[Any, Any, dict, Any]] = {}
 _BUILT_KEEP = 4
-_JAX_SETTINGS = ("jax_default_matmul_precision", "jax_enable_x64", "jax_threefry_partitionable",
-                 "jax_debug_nans", "jax_debug_infs", "jax_numpy_dtype_promotion")
+_JAX_SETTINGS = (  # a setting this jax version lacks reads as None
+    "jax_default_matmul_precision", "jax_enable_x64", "jax_threefry_partitionable",
+    "jax_debug_nans", "jax_debug_infs", "jax_numpy_dtype_promotion")
 
 
 def _files_read(tree: Any) -> list[tuple[str, int, int]]:
@@ -280,7 +281,7 @@ def _built(config: ExperimentConfig) -> tuple[Any, Any, dict]:
            tuple(_files_read(env_config)),
            json.dumps({**cfglib.to_dict(config.ppo), "num_iterations": None}, sort_keys=True),
            config.run.devices, tuple(jax.devices()),
-           tuple(getattr(jax.config, name) for name in _JAX_SETTINGS))
+           tuple(getattr(jax.config, name, None) for name in _JAX_SETTINGS))
     if key in _BUILT:
         _BUILT[key] = _BUILT.pop(key)  # most recently used last
     else:
