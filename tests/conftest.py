@@ -56,7 +56,6 @@ def compilation_cache(tmp_path_factory):
     return path
 
 
-
 # Test files that build the same programs run in one worker process, which then builds and
 # compiles each once (``experiment.run`` reuses a program across runs in a process):
 # test_faults runs test_train's TINY config. Every other file is its own group, so

@@ -248,18 +248,14 @@ def _files_read(tree: Any) -> list[tuple[str, int, int]]:
     """(resolved path, mtime in ns, size) of every existing file that a string in ``tree``
     names (a walker policy, say): a file replaced between two runs is a new program."""
     found = []
-    if isinstance(tree, dict):
-        for value in tree.values():
-            found += _files_read(value)
-    elif isinstance(tree, (list, tuple)):
-        for value in tree:
-            found += _files_read(value)
-    elif isinstance(tree, str) and tree:
+    for leaf in jax.tree.leaves(tree):
+        if not isinstance(leaf, str) or not leaf:
+            continue
         try:
-            path = Path(tree).resolve()
+            path = Path(leaf).resolve()
             stat = path.stat()
         except (OSError, ValueError):
-            return found
+            continue
         if path.is_file():
             found.append((str(path), stat.st_mtime_ns, stat.st_size))
     return found
@@ -316,8 +312,7 @@ def _check_resume(config: ExperimentConfig, run_dir: str | Path | None
 def _train(config: ExperimentConfig, run_dir: Path, env: Any, trainer: Any,
            history: tuple[list, dict] | None, quiet: bool,
            on_call: Callable[[int, dict[str, float]], None] | None,
-           start: warm_start.Start | None = None,
-           programs: dict | None = None) -> dict[str, Any]:
+           start: warm_start.Start | None, programs: dict) -> dict[str, Any]:
     """``run``'s steps inside the claimed run directory. history: (earlier resumes, this
     resume's changes) of a resume, None for a fresh run. start: what ``run.init_from``
     starts a fresh run from (``warm_start.load``), or None. programs: the compiled programs
@@ -328,7 +323,6 @@ def _train(config: ExperimentConfig, run_dir: Path, env: Any, trainer: Any,
     ckpt = Checkpointer(run_dir, keep=config.run.keep_checkpoints)
     try:
         compile_start = time.time()
-        programs = {} if programs is None else programs
         if "init" not in programs:
             programs["init"] = jax.jit(trainer.init)
         state = programs["init"](jax.random.PRNGKey(config.run.seed))
