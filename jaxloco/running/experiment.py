@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import stat
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -253,11 +254,11 @@ def _files_read(tree: Any) -> list[tuple[str, int, int]]:
             continue
         try:
             path = Path(leaf).resolve()
-            stat = path.stat()
+            info = path.stat()
         except (OSError, ValueError):
             continue
-        if path.is_file():
-            found.append((str(path), stat.st_mtime_ns, stat.st_size))
+        if stat.S_ISREG(info.st_mode):  # from the one stat: no second look at the path
+            found.append((str(path), info.st_mtime_ns, info.st_size))
     return found
 
 
