@@ -8,8 +8,9 @@
 # 2. train.py on TASK for the time that is left (policy.npz exported at every checkpoint);
 # 3. eval.py over EVAL_EPISODES vmapped episodes, if time remains.
 # Runs longer than one call: pass run.checkpoint_envs=false; the run directory comes back as
-# $OUT/run.tar (without TensorBoard events); carry it (e.g. as .carry/run.tar) and set
-# RESUME_TAR=.carry/run.tar on the next call to continue it with train.py --resume.
+# $OUT/run.tar (the newest checkpoint, no TensorBoard events); carry it (e.g. as
+# .carry/run.tar) and set RESUME_TAR=.carry/run.tar on the next call to continue it with
+# train.py --resume.
 set -u
 start=$(date +%s); budget=${BUDGET:-560}; task=${TASK:-h1_flat}
 left() { echo $(( start + budget - $(date +%s) )); }
@@ -24,7 +25,10 @@ if [ -n "${BENCH:-}" ]; then
 fi
 run=/tmp/run; eval_s=${EVAL_S:-70}
 train_s=$(( $(left) - eval_s - 25 ))
-minutes=$(python3 -c "print(max(0.5, ($train_s - ${COMPILE_S:-90}) / 60))")
+# run.max_minutes counts training after the first compile; 20 s more are kept for the final
+# checkpoint, export and summary.json (a g1_rough call that compiled 2 s over COMPILE_S was
+# cut off by the hard limit before writing them).
+minutes=$(python3 -c "print(max(0.5, ($train_s - ${COMPILE_S:-90} - 20) / 60))")
 echo "training $task for $minutes min (hard limit $train_s s)"
 if [ -n "${RESUME_TAR:-}" ]; then
   rm -rf $run && tar -xf $RESUME_TAR -C /tmp && start_args="--resume $run"
@@ -44,10 +48,21 @@ timeout $train_s python3 train.py $start_args run.max_minutes=$minutes \
   | awk 'NR%20==0 || /rror|{|}|policy|training/' | tail -40
 kill $saver 2>/dev/null; wait $saver 2>/dev/null
 keep $run/*.json* $run/*.npz $run/*.png
-# Only a run that can come back (files from $OUT: 16 MiB each) is archived: full checkpoints
-# (run.checkpoint_envs=true) are about 1 GB at 8192 envs and would only cost time here.
-if [ "$(du -sm --apparent-size --exclude tb $run | cut -f1)" -lt 16 ]; then
-  tar -cf $OUT/run.tar -C /tmp --exclude run/tb run
+# The archive holds what a resume reads: the newest checkpoint (older ones left out) and the
+# run's files, gzip-compressed (tar -x reads it as it is). Only one that can come back (files
+# from $OUT: 16 MiB each) is kept: full checkpoints (run.checkpoint_envs=true) are about 1 GB
+# at 8192 envs, so they are not even tried.
+newest=$(ls $run/checkpoints 2>/dev/null | grep -E '^[0-9]+$' | sort -n | tail -1)
+if [ -n "$newest" ] && [ "$(du -sm --apparent-size $run/checkpoints/$newest | cut -f1)" -lt 16 ]
+then
+  old=(); for c in $(ls $run/checkpoints); do
+    [ "$c" = "$newest" ] || old+=(--exclude "run/checkpoints/$c"); done
+  tar -czf $OUT/.run.tar -C /tmp --exclude run/tb "${old[@]}" run
+  size=$(stat -c %s $OUT/.run.tar)
+  if [ "$size" -lt $(( 16 << 20 )) ]; then mv $OUT/.run.tar $OUT/run.tar
+  else rm -f $OUT/.run.tar; echo "run.tar not kept: $size bytes, over 16 MiB"; fi
+else
+  echo "run.tar not made: no checkpoint under 16 MiB in $run/checkpoints"
 fi
 echo "training done, $(left) s left"
 if [ $(left) -gt 30 ] && [ -f $run/policy.npz ]; then

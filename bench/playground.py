@@ -8,11 +8,14 @@ trained by Brax PPO with Playground's own config for the task
 (``locomotion_params.brax_ppo_config``: 8192 envs, unroll 20, 32 minibatches of 256, 4 updates
 per batch, 512-256-128 networks), wrapped as Playground's training script wraps it, without
 domain randomisation (its script's default). Its rate is the median of Brax's own
-``training/sps`` over the training epochs after the second; evaluation is not counted. The
-first two epochs compile: with JAX_LOG_COMPILES=1 (on the CPU, 2026-12-17, Brax 0.14.2) the
-training epoch compiles on its first call and again on its second (JAX logs the same shapes
-and shardings for both; the cause was not traced), so their rates are compile time (12 and
-12 env steps/s against 486 for the third, tiny config); hence at least 3 epochs.
+``training/sps`` over the training epochs after the second. Brax's evaluations are not run
+(``run_evals=False``): they are outside ``training/sps`` anyway, and they cost a device call
+time it lacks (on 2026-12-21 two H100 calls left the Playground side 100 and 165 s, and neither
+printed its result). Each epoch prints a JSON line as it ends. The first two epochs compile:
+with JAX_LOG_COMPILES=1 (on the CPU, 2026-12-17, Brax 0.14.2) the training epoch compiles on
+its first call and again on its second (JAX logs the same shapes and shardings for both; the
+cause was not traced), so their rates are compile time (12 and 12 env steps/s against 486 for
+the third, tiny config); hence at least 3 epochs.
 jaxloco side: ``bench/throughput.py``'s training rate of ``--env`` at the same batch, and both
 envs' raw rate (the vmapped step with uniform random actions, no resets).
 
@@ -76,7 +79,6 @@ def playground_rate(task: str, impl: str, num_envs: int, epochs: int,
 
     _brax_on_new_jax()
     env = registry.load(task, config_overrides={"impl": impl})
-    eval_env = registry.load(task, config_overrides={"impl": impl})
     params = locomotion_params.brax_ppo_config(task, impl)
     params.num_envs = num_envs
     params.update(overrides)
@@ -85,18 +87,18 @@ def playground_rate(task: str, impl: str, num_envs: int, epochs: int,
     params.num_timesteps = epochs * max(1, steps_per_epoch // per_step) * per_step
     training = dict(params)
     factory = functools.partial(ppo_networks.make_ppo_networks, **training.pop("network_factory"))
-    num_eval_envs = training.pop("num_eval_envs", 128)
+    training.pop("num_eval_envs", None)  # no evaluations (docstring)
     log = []
     t0 = time.time()
 
     def progress(num_steps, metrics):
         log.append({"num_steps": int(num_steps), "wall_s": time.time() - t0,
                     **{k: float(v) for k, v in metrics.items()
-                       if k in ("training/sps", "training/walltime", "eval/episode_reward")}})
+                       if k in ("training/sps", "training/walltime")}})
+        print(json.dumps({"playground_epoch": len(log), **log[-1]}), flush=True)
 
-    ppo.train(environment=env, eval_env=eval_env, progress_fn=progress,
-              network_factory=factory, num_eval_envs=num_eval_envs, seed=1,
-              wrap_env_fn=wrapper.wrap_for_brax_training, **training)
+    ppo.train(environment=env, progress_fn=progress, network_factory=factory, seed=1,
+              run_evals=False, wrap_env_fn=wrapper.wrap_for_brax_training, **training)
     sps = [e["training/sps"] for e in log if "training/sps" in e]
     steady = sps[COMPILING_EPOCHS:]
     return {"playground_task": task, "playground_impl": impl, "playground_overrides": overrides,
