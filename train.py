@@ -117,6 +117,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 1
     print(json.dumps({k: v for k, v in summary.items() if k != "final"}, indent=2))
+    if summary["this_part"]["stopped"] == "SIGTERM":
+        print(f"stopped by SIGTERM after iteration {summary['iterations']}, with a checkpoint: "
+              f"continue with python train.py --resume {summary['run_dir']}", file=sys.stderr)
     print(f"policy: {summary['policy']}\nevaluate: make eval POLICY={summary['policy']}"
           f"  (or .venv/bin/python eval.py --policy {summary['policy']})")
     return 0

@@ -25,10 +25,10 @@ if [ -n "${BENCH:-}" ]; then
 fi
 run=/tmp/run; eval_s=${EVAL_S:-70}
 train_s=$(( $(left) - eval_s - 25 ))
-# run.max_minutes counts training after the first compile; 20 s more are kept for the final
-# checkpoint, export and summary.json (a g1_rough call that compiled 2 s over COMPILE_S was
-# cut off by the hard limit before writing them).
-minutes=$(python3 -c "print(max(0.5, ($train_s - ${COMPILE_S:-90} - 20) / 60))")
+# run.max_minutes counts training after the first compile. Should the compile run past
+# COMPILE_S, the hard limit's SIGTERM stops train.py after the training call under way with
+# a checkpoint, the export and summary.json (it is killed 30 s later if still running).
+minutes=$(python3 -c "print(max(0.5, ($train_s - ${COMPILE_S:-90}) / 60))")
 echo "training $task for $minutes min (hard limit $train_s s)"
 if [ -n "${RESUME_TAR:-}" ]; then
   rm -rf $run && tar -xf $RESUME_TAR -C /tmp && start_args="--resume $run"
@@ -43,7 +43,7 @@ keep() { for f in "$@"; do [ -f "$f" ] || continue; b=${f##*/}
 # so far are already in $OUT/run: kept every 30 s while training runs.
 ( while sleep 30; do keep $run/policy.npz $run/metrics.jsonl; done ) &
 saver=$!
-timeout $train_s python3 train.py $start_args run.max_minutes=$minutes \
+timeout -k 30 $train_s python3 train.py $start_args run.max_minutes=$minutes \
   run.checkpoint_every=${CKPT_EVERY:-100} "$@" 2>&1 | grep -v -i warp | tr '\r' '\n' \
   | awk 'NR%20==0 || /rror|{|}|policy|training/' | tail -40
 kill $saver 2>/dev/null; wait $saver 2>/dev/null

@@ -107,6 +107,32 @@ def test_kill_mid_run_resumes_without_loss(straight, tmp_path):
     assert not (run_dir / "lock").exists()
 
 
+def test_sigterm_stops_with_a_checkpoint_and_resumes_without_loss(straight, tmp_path):
+    """SIGTERM (a scheduler's preemption, ``timeout``) ends the run after the training call
+    under way as its time limit would: a checkpoint of that iteration, the export and
+    summary.json, exit code 0 and a line saying how to resume; the resume is bit-identical
+    to the run that was never stopped."""
+    run_dir = tmp_path / "terminated"
+    with open(tmp_path / "stderr", "w") as err:
+        proc = subprocess.Popen([*TRAIN, "--run-dir", str(run_dir), *TINY,
+                                 "ppo.num_iterations=200"], cwd=REPO,
+                                stdout=subprocess.DEVNULL, stderr=err)
+        _wait_for(lambda: (run_dir / "checkpoints" / "2").is_dir(), proc)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=120) == 0
+    summary = json.loads((run_dir / "summary.json").read_text())
+    done = summary["iterations"]
+    assert summary["this_part"]["stopped"] == "SIGTERM" and 2 <= done < TOTAL
+    assert max(int(p.name) for p in (run_dir / "checkpoints").iterdir()) == done
+    assert json.loads(str(np.load(run_dir / "policy.npz")["meta"]))["iteration"] == done
+    assert f"stopped by SIGTERM after iteration {done}" in (tmp_path / "stderr").read_text()
+    assert not (run_dir / "lock").exists()
+
+    _train_cli("--resume", str(run_dir), f"ppo.num_iterations={TOTAL}")
+    _same_training(straight, run_dir)
+    assert json.loads((run_dir / "summary.json").read_text())["this_part"]["stopped"] == ""
+
+
 KILL_IN_SAVE = """
 import os, signal, sys
 sys.path.insert(0, {repo!r})

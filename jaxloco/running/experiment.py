@@ -370,7 +370,7 @@ def _train(config: ExperimentConfig, run_dir: Path, env: Any, trainer: Any,
     summary = summarize(run_dir=run_dir, iterations=out.iteration, steps_per_iteration=per_iter,
                         wall_offset=wall_offset, train_s=out.train_s, compile_s=compile_s,
                         sps=out.env_steps_per_s, policy=policy, milestones=milestones,
-                        final=out.last_row, resumes=resumes)
+                        final=out.last_row, resumes=resumes, stopped=out.stopped)
     write_summary(run_dir, summary)
     try:
         from jaxloco.running.plots import plot_run

@@ -1,13 +1,19 @@
 """The training loop: call the compiled step, log each iteration, stop on non-finite
-metrics, and checkpoint on the run's cadence, at the end and when out of time."""
+metrics, and checkpoint on the run's cadence, at the end, when out of time and on SIGTERM."""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
+import os
+import signal
+import threading
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
+
+import jax
 
 from jaxloco.running.metrics import Logger, host_metrics
 from jaxloco.running.summary import Milestones
@@ -38,6 +44,35 @@ class Outcome:
     """Latest value of every metric (episode statistics: from the latest iteration with any)."""
     env_steps_per_s: float
     train_s: float
+    stopped: str = ""
+    """Why the loop ended before ``total``: "run.max_minutes" or "SIGTERM"; "" if it did not."""
+
+
+@contextlib.contextmanager
+def sigterm_requests() -> Iterator[list[float]]:
+    """While the loop runs, SIGTERM (a scheduler's preemption notice, ``timeout``) appends its
+    time to the yielded list instead of ending the process, and the loop stops after the
+    training call under way as at its time limit: a checkpoint, the export, summary.json. A
+    second SIGTERM ends the process as the default would. Only in the main thread of a
+    single-process run: the hosts of a multi-host run would have to agree on the iteration
+    to stop at, so there SIGTERM keeps its default."""
+    requests: list[float] = []
+    if jax.process_count() > 1 or threading.current_thread() is not threading.main_thread():
+        yield requests
+        return
+    previous = signal.getsignal(signal.SIGTERM)
+
+    def request(signum: int, frame: Any) -> None:
+        if requests:  # the second one: no more waiting
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            os.kill(os.getpid(), signal.SIGTERM)
+        requests.append(time.time())
+
+    signal.signal(signal.SIGTERM, request)
+    try:
+        yield requests
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def train(step: Callable[[Any], tuple[Any, dict]], state: Any, iteration: int, *,
@@ -49,32 +84,36 @@ def train(step: Callable[[Any], tuple[Any, dict]], state: Any, iteration: int, *
     """Run ``step`` (``per_call`` iterations per call) from ``iteration`` to ``total``.
 
     ``save(iteration, state)`` writes a checkpoint: every ``checkpoint_every`` iterations
-    (rounded up to whole calls), at the end, and when ``limit_s`` seconds (0: no limit) of
-    training are spent. Wall-clock in the log continues from ``wall_offset``.
+    (rounded up to whole calls), at the end, when ``limit_s`` seconds (0: no limit) of
+    training are spent, and after a SIGTERM (``sigterm_requests``). Wall-clock in the log
+    continues from ``wall_offset``.
     """
-    start = time.time()
-    last_ckpt, sps, last_row = iteration, 0.0, {}
-    out_of_time = lambda: bool(limit_s) and time.time() - start > limit_s
-    while iteration < total and not out_of_time():
-        t0 = time.time()
-        state, metrics = step(state)
-        rows = host_metrics(metrics)
-        sps = per_call * steps_per_iteration / (time.time() - t0)
-        for row in rows:
-            iteration += 1
-            bad = [k for k, v in row.items() if not math.isfinite(v)]
-            if bad:
-                raise diverged(iteration, bad, latest_checkpoint(), checkpoint_dir,
-                               checkpoint_every)
-            row["perf/env_steps_per_s"] = sps
-            wall = wall_offset + time.time() - start
-            logger.log(iteration, row, wall)
-            milestones.update(row, wall, iteration * steps_per_iteration, iteration)
-            last_row = {**last_row, **row}
-        logger.progress(iteration, last_row, sps)
-        if on_call is not None:
-            on_call(iteration, last_row)
-        if iteration - last_ckpt >= checkpoint_every or iteration >= total or out_of_time():
-            save(iteration, state)
-            last_ckpt = iteration
-    return Outcome(state, iteration, last_row, sps, time.time() - start)
+    with sigterm_requests() as terms:
+        start = time.time()
+        last_ckpt, sps, last_row = iteration, 0.0, {}
+        out_of_time = lambda: bool(terms) or (  # noqa: E731
+            bool(limit_s) and time.time() - start > limit_s)
+        while iteration < total and not out_of_time():
+            t0 = time.time()
+            state, metrics = step(state)
+            rows = host_metrics(metrics)
+            sps = per_call * steps_per_iteration / (time.time() - t0)
+            for row in rows:
+                iteration += 1
+                bad = [k for k, v in row.items() if not math.isfinite(v)]
+                if bad:
+                    raise diverged(iteration, bad, latest_checkpoint(), checkpoint_dir,
+                                   checkpoint_every)
+                row["perf/env_steps_per_s"] = sps
+                wall = wall_offset + time.time() - start
+                logger.log(iteration, row, wall)
+                milestones.update(row, wall, iteration * steps_per_iteration, iteration)
+                last_row = {**last_row, **row}
+            logger.progress(iteration, last_row, sps)
+            if on_call is not None:
+                on_call(iteration, last_row)
+            if iteration - last_ckpt >= checkpoint_every or iteration >= total or out_of_time():
+                save(iteration, state)
+                last_ckpt = iteration
+    stopped = "" if iteration >= total else "SIGTERM" if terms else "run.max_minutes"
+    return Outcome(state, iteration, last_row, sps, time.time() - start, stopped)

@@ -55,15 +55,17 @@ def write_summary(run_dir: Path, data: dict[str, Any]) -> None:
 
 def summarize(*, run_dir: Path, iterations: int, steps_per_iteration: int,
               wall_offset: float, train_s: float, compile_s: float, sps: float, policy: Path,
-              milestones: Milestones, final: Row, resumes: list[dict[str, Any]]
-              ) -> dict[str, Any]:
+              milestones: Milestones, final: Row, resumes: list[dict[str, Any]],
+              stopped: str = "") -> dict[str, Any]:
     """summary.json's content. train_s is the training wall-clock of every part (the
-    iterations a resume trained again counted once); ``this_part`` is this process's own."""
+    iterations a resume trained again counted once); ``this_part`` is this process's own;
+    ``stopped`` why this part ended before the iteration budget ("run.max_minutes",
+    "SIGTERM"), "" if it did not."""
     return {"run_dir": str(run_dir), "iterations": iterations,
             "env_steps": iterations * steps_per_iteration, "train_s": wall_offset + train_s,
             "compile_s": compile_s, "env_steps_per_s": sps, "policy": str(policy),
             "milestones": milestones.reached,
             "milestone_min_episodes": milestones.min_episodes,
             "resumed_at": [r["iteration"] for r in resumes],
-            "this_part": {"train_s": train_s, "compile_s": compile_s},
+            "this_part": {"train_s": train_s, "compile_s": compile_s, "stopped": stopped},
             "final": final}
