@@ -3,11 +3,11 @@
 REFERENCE.md section 7: the G1 rough table with the flat overrides (yaw-rate tracking 1.0,
 lin_vel_z -0.2, dof_acc -1.0e-7, feet_air_time 0.75, torques -2.0e-6 on hips and knees only)
 and lateral commands in [-0.5, 0.5] m/s, on a plane, without height scan, terrain curriculum
-or randomisation. The native gap bench (bench/sim2sim_gap.py) found the shipped policy most
-sensitive to two settings of the stock model that training leaves out: Menagerie's joint
-friction (0.3 N m) and the wrists brushing the hips. ``env.physics.joint_frictionloss=0.3
-env.physics.self_collisions=wrists_hips`` trains with both; they are not the defaults until
-a policy trained with them has been measured (README, g1_flat).
+or randomisation. Training adds two settings of the stock model that the native gap bench
+(bench/sim2sim_gap.py) found the first policy most sensitive to: Menagerie's joint friction
+(0.3 N m) and the wrists brushing the hips (the ``wrists_hips`` contact pairs). The policy
+trained with them is 4% (linear) and 7% (yaw rate) off its MJX tracking errors in native
+MuJoCo, where the first one, trained without them, was 12% and 21% off (README, g1_flat).
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 
 from envs.g1_rough import G1_TERMINATION, isaac_g1_rewards
+from jaxloco.sim.robot import PhysicsConfig
 from jaxloco.tasks import TaskSpec, register
 from jaxloco.tasks.rewards import Term
 from jaxloco.tasks.velocity import CommandConfig, VelocityConfig, VelocityTask
@@ -35,7 +36,9 @@ def flat_rewards() -> dict[str, Term]:
 
 def default_config() -> VelocityConfig:
     return VelocityConfig(robot="g1", rewards=flat_rewards(), termination=G1_TERMINATION,
-                          commands=CommandConfig(lin_vel_y=(-0.5, 0.5)))
+                          commands=CommandConfig(lin_vel_y=(-0.5, 0.5)),
+                          physics=PhysicsConfig(joint_frictionloss=0.3,
+                                                self_collisions=("wrists_hips",)))
 
 
 TASK = register(TaskSpec(

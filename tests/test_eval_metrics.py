@@ -128,13 +128,14 @@ def test_eval_uses_the_physics_the_policy_trained_with():
 
     task = get_task("g1_flat")
     default = task.config().physics
-    trained = {**default.__dict__, "joint_frictionloss": 0.3,
-               "self_collisions": ["wrists_hips"], "timestep": 0.004}
-    assert default.joint_frictionloss != 0.3 and default.self_collisions != ("wrists_hips",)
+    trained = {**default.__dict__, "joint_frictionloss": 0.15, "self_collisions": [],
+               "timestep": 0.004}
+    assert (default.joint_frictionloss != 0.15 and default.self_collisions != ()
+            and default.timestep != 0.004)
     meta = {"env": "g1_flat", "physics": trained}
     physics = ev.trained_config(task, meta, "g1_flat").physics
     assert (physics.joint_frictionloss, physics.self_collisions, physics.timestep) == (
-        0.3, ("wrists_hips",), 0.004)
+        0.15, (), 0.004)
     assert ev.trained_config(task, {"env": "g1_flat"}, "g1_flat").physics == default
     rough = get_task("g1_rough")   # a g1_flat file evaluated on g1_rough: g1_rough's physics
     assert ev.trained_config(rough, meta, "g1_rough").physics == rough.config().physics

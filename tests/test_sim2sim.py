@@ -1,6 +1,7 @@
 """Sim-to-sim: the native-MuJoCo observation equals the MJX env's, and a policy runs in the
 stock model with numpy and MuJoCo alone."""
 
+import json
 import subprocess
 import sys
 
@@ -184,11 +185,17 @@ def test_gap_bench_changes_one_setting_at_a_time():
     import mujoco
 
     from bench.sim2sim_gap import scene, training_model
+    from jaxloco import config as cfglib
     from jaxloco.deployment.numpy_policy import NumpyPolicy
+    from jaxloco.sim.robot import PhysicsConfig
     from jaxloco.tasks import get_task
 
-    policy = NumpyPolicy.load("policies/g1_flat.npz")
-    train = training_model("g1_flat")
+    # the training physics of the first g1_flat policy, the one the bench was written for (no
+    # joint friction, no self-collisions), so that every variant differs from the stock scene
+    first = cfglib.to_dict(PhysicsConfig())
+    shipped = NumpyPolicy.load("policies/g1_flat.npz")
+    policy = dataclasses.replace(shipped, meta={**shipped.meta, "physics": first})
+    train = training_model("g1_flat", json.dumps(first))
     stock = scene(policy, "stock")
 
     def pairs(m):

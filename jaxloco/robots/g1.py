@@ -100,12 +100,12 @@ _ADDED = {
     "hand": ("wrist_yaw_link", CAPSULE, 0.035, (0.07, 0, 0, 0.15, -0.02, 0)),
 }
 # Self-collision shapes only (never against the ground) where a trained gait makes the stock
-# meshes touch: policies/g1_flat.npz in the stock scene brushes a wrist mesh (wrist pitch or
-# yaw link) on a hip-roll or hip-pitch mesh in about 20% of control steps, and nothing else
-# above 1%. bench/fit_self_collisions.py fits these three shapes to the meshes' signed
-# distance over 3,600 such states (both sides, mirrored): 1.0 mm mean error where the meshes
-# are within 3 cm; 316 of the 341 touching states touch, and 98 of the 3,259 others
-# (results/g1_self_collisions.json).
+# meshes touch: the first g1_flat policy (e4ee531), trained without them, in the stock scene
+# brushes a wrist mesh (wrist pitch or yaw link) on a hip-roll or hip-pitch mesh in about 20%
+# of control steps, and nothing else above 1%. bench/fit_self_collisions.py (on that policy)
+# fits these three shapes to the meshes' signed distance over 3,600 such states (both sides,
+# mirrored): 1.0 mm mean error where the meshes are within 3 cm; 316 of the 341 touching
+# states touch, and 98 of the 3,259 others (results/g1_self_collisions.json).
 _SELF_ONLY = {
     "wrist": ("wrist_yaw_link", CAPSULE, 0.026, (0.023, -0.004, -0.007, 0.043, 0.0, 0.008)),
     "hip_roll": ("hip_roll_link", CAPSULE, 0.036, (0.048, 0.006, -0.003, -0.011, 0.007, -0.004)),
