@@ -6,6 +6,10 @@ MuJoCo and numpy on the CPU, no JAX; under a minute.
     python bench/fit_self_collisions.py [--policy policies/g1_flat.npz] [--steps 300] \\
         [--out results/g1_self_collisions.json]
 
+(The shapes in jaxloco/robots/g1.py and results/g1_self_collisions.json were fitted over the
+gait of the first g1_flat policy, git show e4ee531:policies/g1_flat.npz, trained without
+them; the shipped file was trained with them.)
+
 1. Record: the policy walks in the stock Menagerie G1 scene (mesh collisions, as
    ``eval.py --backend mujoco`` runs it) from the default pose for ``--steps`` control steps
    at each of six commands (COMMANDS); qpos after every step.

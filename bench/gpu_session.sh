@@ -27,7 +27,8 @@ run=/tmp/run; eval_s=${EVAL_S:-70}
 train_s=$(( $(left) - eval_s - 25 ))
 # run.max_minutes counts training after the first compile. Should the compile run past
 # COMPILE_S, the hard limit's SIGTERM stops train.py after the training call under way with
-# a checkpoint, the export and summary.json (it is killed 30 s later if still running).
+# a checkpoint, the export and summary.json (it is killed 30 s later if still running; before
+# training starts, SIGTERM ends it at once).
 minutes=$(python3 -c "print(max(0.5, ($train_s - ${COMPILE_S:-90}) / 60))")
 echo "training $task for $minutes min (hard limit $train_s s)"
 if [ -n "${RESUME_TAR:-}" ]; then
@@ -43,24 +44,27 @@ keep() { for f in "$@"; do [ -f "$f" ] || continue; b=${f##*/}
 # so far are already in $OUT/run: kept every 30 s while training runs.
 ( while sleep 30; do keep $run/policy.npz $run/metrics.jsonl; done ) &
 saver=$!
-timeout -k 30 $train_s python3 train.py $start_args run.max_minutes=$minutes \
+timeout --foreground -k 30 $train_s python3 train.py $start_args run.max_minutes=$minutes \
   run.checkpoint_every=${CKPT_EVERY:-100} "$@" 2>&1 | grep -v -i warp | tr '\r' '\n' \
-  | awk 'NR%20==0 || /rror|{|}|policy|training/' | tail -40
+  | awk 'NR%20==0 || /rror|{|}|policy|training|SIGTERM|stopped/' | tail -40
 kill $saver 2>/dev/null; wait $saver 2>/dev/null
 keep $run/*.json* $run/*.npz $run/*.png
-# The archive holds what a resume reads: the newest checkpoint (older ones left out) and the
-# run's files, gzip-compressed (tar -x reads it as it is). Only one that can come back (files
-# from $OUT: 16 MiB each) is kept: full checkpoints (run.checkpoint_envs=true) are about 1 GB
-# at 8192 envs, so they are not even tried.
+# The archive holds what a resume reads: the newest checkpoint and the run's files (not the
+# lock, whose host a new machine does not share), gzip-compressed (tar -x reads it as it is).
+# Older checkpoints are left out, so a resume has no fallback should the newest fail to
+# verify. Only one that can come back (files from $OUT: 16 MiB each) is kept: full
+# checkpoints (run.checkpoint_envs=true) are about 1 GB at 8192 envs, so they are not tried.
 newest=$(ls $run/checkpoints 2>/dev/null | grep -E '^[0-9]+$' | sort -n | tail -1)
 if [ -n "$newest" ] && [ "$(du -sm --apparent-size $run/checkpoints/$newest | cut -f1)" -lt 16 ]
 then
   old=(); for c in $(ls $run/checkpoints); do
     [ "$c" = "$newest" ] || old+=(--exclude "run/checkpoints/$c"); done
-  tar -czf $OUT/.run.tar -C /tmp --exclude run/tb "${old[@]}" run
-  size=$(stat -c %s $OUT/.run.tar)
-  if [ "$size" -lt $(( 16 << 20 )) ]; then mv $OUT/.run.tar $OUT/run.tar
-  else rm -f $OUT/.run.tar; echo "run.tar not kept: $size bytes, over 16 MiB"; fi
+  if ! tar -czf $OUT/.run.tar -C /tmp --exclude run/tb --exclude run/lock \
+      --exclude run/skipped_checkpoints "${old[@]}" run; then
+    rm -f $OUT/.run.tar; echo "run.tar not made: tar failed"
+  elif [ "$(stat -c %s $OUT/.run.tar)" -lt $(( 16 << 20 )) ]; then mv $OUT/.run.tar $OUT/run.tar
+  else echo "run.tar not kept: $(stat -c %s $OUT/.run.tar) bytes, over 16 MiB"
+    rm -f $OUT/.run.tar; fi
 else
   echo "run.tar not made: no checkpoint under 16 MiB in $run/checkpoints"
 fi

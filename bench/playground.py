@@ -87,7 +87,9 @@ def playground_rate(task: str, impl: str, num_envs: int, epochs: int,
     params.num_timesteps = epochs * max(1, steps_per_epoch // per_step) * per_step
     training = dict(params)
     factory = functools.partial(ppo_networks.make_ppo_networks, **training.pop("network_factory"))
-    training.pop("num_eval_envs", None)  # no evaluations (docstring)
+    # no evaluations (docstring); Brax still builds its evaluator and compiles its reset,
+    # so at the smallest batch
+    training["num_eval_envs"] = 1
     log = []
     t0 = time.time()
 
@@ -99,7 +101,7 @@ def playground_rate(task: str, impl: str, num_envs: int, epochs: int,
 
     ppo.train(environment=env, progress_fn=progress, network_factory=factory, seed=1,
               run_evals=False, wrap_env_fn=wrapper.wrap_for_brax_training, **training)
-    sps = [e["training/sps"] for e in log if "training/sps" in e]
+    sps = [e["training/sps"] for e in log]
     steady = sps[COMPILING_EPOCHS:]
     return {"playground_task": task, "playground_impl": impl, "playground_overrides": overrides,
             "playground_config": {k: (list(v) if isinstance(v, tuple) else v)

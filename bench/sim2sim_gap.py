@@ -4,7 +4,10 @@ out. Native MuJoCo on the CPU, no JAX in the loop.
 
     python bench/sim2sim_gap.py --policy policies/g1_flat.npz
     python bench/sim2sim_gap.py --policy policies/g1_flat.npz --grid --episodes 1 \\
-        --mjx results/g1_flat-h100/eval.json --out results/g1_flat-h100/sim2sim_gap.json
+        --mjx results/g1_flat-pairs-h100/eval.json --out /tmp/sim2sim_gap.json
+
+(results/g1_flat-h100/sim2sim_gap.json is this run on the first g1_flat policy, git show
+e4ee531:policies/g1_flat.npz, with --mjx results/g1_flat-h100/eval.json.)
 
 Variants (each on the stock Menagerie scene, every collision shape, as ``eval.py --backend
 mujoco`` runs it):

@@ -6,7 +6,7 @@ and lateral commands in [-0.5, 0.5] m/s, on a plane, without height scan, terrai
 or randomisation. Training adds two settings of the stock model that the native gap bench
 (bench/sim2sim_gap.py) found the first policy most sensitive to: Menagerie's joint friction
 (0.3 N m) and the wrists brushing the hips (the ``wrists_hips`` contact pairs). The policy
-trained with them is 4% (linear) and 7% (yaw rate) off its MJX tracking errors in native
+trained with them is 5% (linear) and 7% (yaw rate) off its MJX tracking errors in native
 MuJoCo, where the first one, trained without them, was 12% and 21% off (README, g1_flat).
 """
 

@@ -108,22 +108,24 @@ def test_kill_mid_run_resumes_without_loss(straight, tmp_path):
 
 
 def test_sigterm_stops_with_a_checkpoint_and_resumes_without_loss(straight, tmp_path):
-    """SIGTERM (a scheduler's preemption, ``timeout``) ends the run after the training call
-    under way as its time limit would: a checkpoint of that iteration, the export and
-    summary.json, exit code 0 and a line saying how to resume; the resume is bit-identical
-    to the run that was never stopped."""
+    """SIGTERM (a scheduler's preemption, ``timeout``, which sends two) ends the run after
+    the training call under way as its time limit would: a checkpoint of that iteration (the
+    only one here: the cadence is 1000), the export and summary.json, exit code 0 and a line
+    saying how to resume; the resume is bit-identical to the run that was never stopped."""
     run_dir = tmp_path / "terminated"
+    rows = lambda: len((run_dir / "metrics.jsonl").read_text().splitlines())  # noqa: E731
     with open(tmp_path / "stderr", "w") as err:
         proc = subprocess.Popen([*TRAIN, "--run-dir", str(run_dir), *TINY,
-                                 "ppo.num_iterations=200"], cwd=REPO,
-                                stdout=subprocess.DEVNULL, stderr=err)
-        _wait_for(lambda: (run_dir / "checkpoints" / "2").is_dir(), proc)
+                                 "ppo.num_iterations=200", "run.checkpoint_every=1000"],
+                                cwd=REPO, stdout=subprocess.DEVNULL, stderr=err)
+        _wait_for(lambda: (run_dir / "metrics.jsonl").is_file() and rows() >= 3, proc)
+        proc.send_signal(signal.SIGTERM)
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=120) == 0
     summary = json.loads((run_dir / "summary.json").read_text())
     done = summary["iterations"]
-    assert summary["this_part"]["stopped"] == "SIGTERM" and 2 <= done < TOTAL
-    assert max(int(p.name) for p in (run_dir / "checkpoints").iterdir()) == done
+    assert summary["this_part"]["stopped"] == "SIGTERM" and 3 <= done < TOTAL
+    assert [p.name for p in (run_dir / "checkpoints").iterdir()] == [str(done)]
     assert json.loads(str(np.load(run_dir / "policy.npz")["meta"]))["iteration"] == done
     assert f"stopped by SIGTERM after iteration {done}" in (tmp_path / "stderr").read_text()
     assert not (run_dir / "lock").exists()
@@ -131,6 +133,24 @@ def test_sigterm_stops_with_a_checkpoint_and_resumes_without_loss(straight, tmp_
     _train_cli("--resume", str(run_dir), f"ppo.num_iterations={TOTAL}")
     _same_training(straight, run_dir)
     assert json.loads((run_dir / "summary.json").read_text())["this_part"]["stopped"] == ""
+
+
+def test_sigterm_requests_are_taken_only_inside_and_the_handler_comes_back():
+    from jaxloco.running.loop import sigterm_requests
+
+    before = signal.getsignal(signal.SIGTERM)
+    with sigterm_requests() as terms:
+        os.kill(os.getpid(), signal.SIGTERM)
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.05)  # a Python handler runs between bytecodes
+        assert len(terms) >= 1  # the two may arrive as one
+    assert signal.getsignal(signal.SIGTERM) is before
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # an ignored SIGTERM stays ignored
+    try:
+        with sigterm_requests():
+            assert signal.getsignal(signal.SIGTERM) == signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGTERM, before)
 
 
 KILL_IN_SAVE = """

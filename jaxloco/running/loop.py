@@ -6,7 +6,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import math
-import os
 import signal
 import threading
 import time
@@ -52,23 +51,18 @@ class Outcome:
 def sigterm_requests() -> Iterator[list[float]]:
     """While the loop runs, SIGTERM (a scheduler's preemption notice, ``timeout``) appends its
     time to the yielded list instead of ending the process, and the loop stops after the
-    training call under way as at its time limit: a checkpoint, the export, summary.json. A
-    second SIGTERM ends the process as the default would. Only in the main thread of a
-    single-process run: the hosts of a multi-host run would have to agree on the iteration
-    to stop at, so there SIGTERM keeps its default."""
+    training call under way as at its time limit: a checkpoint, the export, summary.json.
+    Further SIGTERMs change nothing (``timeout`` sends two, to the process and to its group);
+    SIGKILL is the hard stop. Python runs the handler only between device calls. Left as it
+    is in a multi-host run (its hosts would have to agree on the iteration to stop at), off
+    the main thread, and where SIGTERM is ignored or handled outside Python."""
     requests: list[float] = []
-    if jax.process_count() > 1 or threading.current_thread() is not threading.main_thread():
+    previous = signal.getsignal(signal.SIGTERM)
+    if (jax.process_count() > 1 or threading.current_thread() is not threading.main_thread()
+            or previous is None or previous == signal.SIG_IGN):
         yield requests
         return
-    previous = signal.getsignal(signal.SIGTERM)
-
-    def request(signum: int, frame: Any) -> None:
-        if requests:  # the second one: no more waiting
-            signal.signal(signal.SIGTERM, signal.SIG_DFL)
-            os.kill(os.getpid(), signal.SIGTERM)
-        requests.append(time.time())
-
-    signal.signal(signal.SIGTERM, request)
+    signal.signal(signal.SIGTERM, lambda signum, frame: requests.append(time.time()))
     try:
         yield requests
     finally:
@@ -91,9 +85,7 @@ def train(step: Callable[[Any], tuple[Any, dict]], state: Any, iteration: int, *
     with sigterm_requests() as terms:
         start = time.time()
         last_ckpt, sps, last_row = iteration, 0.0, {}
-        out_of_time = lambda: bool(terms) or (  # noqa: E731
-            bool(limit_s) and time.time() - start > limit_s)
-        while iteration < total and not out_of_time():
+        while iteration < total:
             t0 = time.time()
             state, metrics = step(state)
             rows = host_metrics(metrics)
@@ -112,8 +104,12 @@ def train(step: Callable[[Any], tuple[Any, dict]], state: Any, iteration: int, *
             logger.progress(iteration, last_row, sps)
             if on_call is not None:
                 on_call(iteration, last_row)
-            if iteration - last_ckpt >= checkpoint_every or iteration >= total or out_of_time():
+            # one reading of the stop requests per call, so that a stop always follows a save
+            stop = bool(terms) or (bool(limit_s) and time.time() - start > limit_s)
+            if iteration - last_ckpt >= checkpoint_every or iteration >= total or stop:
                 save(iteration, state)
                 last_ckpt = iteration
+            if stop:
+                break
     stopped = "" if iteration >= total else "SIGTERM" if terms else "run.max_minutes"
     return Outcome(state, iteration, last_row, sps, time.time() - start, stopped)
