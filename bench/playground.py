@@ -88,7 +88,7 @@ def playground_rate(task: str, impl: str, num_envs: int, epochs: int,
     training = dict(params)
     factory = functools.partial(ppo_networks.make_ppo_networks, **training.pop("network_factory"))
     # no evaluations (docstring); Brax still builds its evaluator and compiles its reset,
-    # so at the smallest batch
+    # so give that one env
     training["num_eval_envs"] = 1
     log = []
     t0 = time.time()
