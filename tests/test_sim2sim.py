@@ -176,6 +176,22 @@ def test_stairs_scene_is_real_boxes(policy_file):
     row = report["per_command"][0]
     assert row["episodes"] == 1 and row["success_rate"] == 0.0 and row["climbed_m"] == 0.0
 
+    # success is the landing under the base past the last riser; beside the staircase (it is
+    # 3 m wide) just as far along is not one
+    def moved_to(y, z):
+        def move(robot):
+            robot.data.qpos[:3] = [1.0 + 3 * 0.3 + 0.5, y, z + robot.data.qpos[2]]
+            mujoco.mj_forward(robot.model, robot.data)
+        return move
+
+    import mujoco
+
+    for y, z, success in ((2.0, 0.0, 0.0), (0.0, 0.6, 1.0)):
+        report = evaluate_stairs(policy, 0.2, np.array([[0.5, 0, 0]], np.float32), 1,
+                                 episode_s=0.1, steps=3, on_step=moved_to(y, z))
+        row = report["per_command"][0]
+        assert (row["success_rate"], row["fall_rate"]) == (success, 0.0), (y, z)
+
 
 def test_gap_bench_changes_one_setting_at_a_time():
     """bench/sim2sim_gap.py's scenes: each variant sets only its own settings of the stock

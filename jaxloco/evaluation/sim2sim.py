@@ -283,7 +283,8 @@ def evaluate_stairs(policy: NumpyPolicy, step_height: float, commands: np.ndarra
                     on_step: Callable[[NativeRobot], bool] | None = None) -> dict:
     """Climb ``stairs_model``'s staircase: each episode starts 1 m before the first riser,
     facing the stairs within U(-yaw, yaw) rad, under a fixed command. Success: the base
-    reaches the top landing (0.2 m past the last riser) without a fall; the report gives
+    reaches the top landing (0.2 m past the last riser, with the landing under it: walking
+    round the side of the staircase is not a climb) without a fall; the report gives
     success, falls and the mean height climbed (the highest ground under the base) per
     command. model: a ``stairs_model`` of an edited scene to run in instead, built with the
     same ``steps`` and ``tread`` (the top landing's x comes from them). on_step: called with
@@ -314,7 +315,7 @@ def evaluate_stairs(policy: NumpyPolicy, step_height: float, commands: np.ndarra
                         or -rot[2, 2] > -np.cos(term["max_tilt"]) or sim.torso_on_ground()):
                     outcome["falls"] += 1
                     break
-                if d.qpos[0] > top_x:
+                if d.qpos[0] > top_x and ground > (steps - 0.5) * step_height:
                     outcome["success"] += 1
                     break
                 if on_step is not None and on_step(sim):
