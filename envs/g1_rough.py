@@ -43,9 +43,9 @@ def default_config() -> VelocityConfig:
         # Only the feet collide with the terrain, as on h1_rough; env.physics.colliders=shins
         # or shins,thighs adds leg capsules (README, "Leg collisions"). Joint friction
         # 0.2 N m x U(0.5, 2) spans Menagerie's 0.3, and the wrists collide with the hips:
-        # the two stock-model settings g1_flat's native gap is most sensitive to (g1_flat
-        # keeps its shipped policy's physics until a retrain with them is measured; on
-        # g1_rough, which has no trained policy yet, they are the defaults to train with).
+        # the two stock-model settings the first g1_flat policy's native gap was most
+        # sensitive to (g1_flat, not randomised, trains at the stock 0.3). Ground friction
+        # 0.5 is the low end of the randomised foot friction, so that the foot's draw decides.
         physics=PhysicsConfig(ground_friction=0.5, joint_frictionloss=0.2,
                               self_collisions=("wrists_hips",)),
         rewards=isaac_g1_rewards(), termination=G1_TERMINATION,
