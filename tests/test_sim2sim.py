@@ -178,13 +178,13 @@ def test_stairs_scene_is_real_boxes(policy_file):
 
     # success is the landing under the base past the last riser; beside the staircase (it is
     # 3 m wide) just as far along is not one
+    import mujoco
+
     def moved_to(y, z):
         def move(robot):
             robot.data.qpos[:3] = [1.0 + 3 * 0.3 + 0.5, y, z + robot.data.qpos[2]]
             mujoco.mj_forward(robot.model, robot.data)
         return move
-
-    import mujoco
 
     for y, z, success in ((2.0, 0.0, 0.0), (0.0, 0.6, 1.0)):
         report = evaluate_stairs(policy, 0.2, np.array([[0.5, 0, 0]], np.float32), 1,
