@@ -5,12 +5,20 @@ out. Native MuJoCo on the CPU, no JAX in the loop.
     python bench/sim2sim_gap.py --policy policies/g1_flat.npz
     python bench/sim2sim_gap.py --policy policies/g1_flat.npz --grid --episodes 1 \\
         --mjx results/g1_flat-pairs-h100/eval.json --out /tmp/sim2sim_gap.json
+    python bench/sim2sim_gap.py --policy policies/g1_rough.npz --levels 9 --command 1 0 0 \\
+        --variants stock colliders all --episodes 20
 
-(results/g1_flat-h100/sim2sim_gap.json is this run on the first g1_flat policy, git show
-e4ee531:policies/g1_flat.npz, with --mjx results/g1_flat-h100/eval.json.)
+On a terrain task, --levels / --terrain-types run every variant on the task's height field
+(placed as ``eval.py --backend mujoco --levels`` places them: the same tiles, and the same
+starts at the same --seed, whose default here is 1 and there 0), and each row adds the
+success (no fall) per terrain type and level.
 
-Variants (each on the stock Menagerie scene, every collision shape, as ``eval.py --backend
-mujoco`` runs it):
+(results/g1_flat-h100/sim2sim_gap.json is the flat run on the first g1_flat policy, git show
+e4ee531:policies/g1_flat.npz, with --mjx results/g1_flat-h100/eval.json, from before the
+foot_friction and colliders parts: its "all" is the first four.)
+
+Variants (each on the stock Menagerie scene, as ``eval.py --backend mujoco`` runs it, every
+collision shape colliding unless "colliders" says otherwise):
   stock             the scene as eval.py's native backend runs it;
   integrator        the training model's timestep and integrator (Euler, Euler damping off);
   solver            the training model's Newton iterations and line-search iterations;
@@ -18,7 +26,16 @@ mujoco`` runs it):
   self_collision    the robot's shapes collide with the world only, not with each other (as
                     trained by a policy without ``physics.self_collisions``; for one with
                     them, this also drops the contacts it trained with);
-  A+B...            several of them together; "all" is all four.
+  foot_friction     every colliding shape of the foot bodies gets the training model's foot
+                    friction (the stock G1's feet have 0.6 and win their contacts by
+                    priority; g1_rough's training model has 1.0, which its randomisation
+                    redraws per episode from U(0.5, 1.25));
+  colliders         of the robot's shapes only the training model's touch anything: the feet
+                    and its ``physics.colliders`` sets, with the world and not with each
+                    other (so the legs pass through a stair edge, as in training; the
+                    training model's self-collision pairs go too, and a torso on the ground
+                    is no longer seen, see ``sim2sim.collide_only``);
+  A+B...            several of them together; "all" is all six.
 The training model is the one the policy file records (``meta.physics``; a file exported
 before it had none: the task's defaults), then ``--train-set``. Each row has the overall
 and per-command linear and yaw-rate errors and falls, and, with
@@ -37,7 +54,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from jaxloco.running.rundir import write_json  # noqa: E402  (after the path)
 
-PARTS = ("integrator", "solver", "joint_friction", "self_collision")
+PARTS = ("integrator", "solver", "joint_friction", "self_collision", "foot_friction",
+         "colliders")
 VARIANTS = ("stock", *PARTS, "integrator+joint_friction+self_collision", "all")
 DEFAULT_COMMANDS = ((1.0, 0.5, 0.0), (1.0, 0.0, 0.0), (0.5, -0.5, 0.5), (0.0, 0.0, 0.0))
 
@@ -54,41 +72,76 @@ def parts_of(variant: str, flag: str = "--variants") -> tuple[str, ...]:
 
 
 @functools.lru_cache(maxsize=None)
-def training_model(env_name: str, physics: str = "", overrides: tuple[str, ...] = ()):
-    """The MuJoCo model the task's MJX model is built from: its defaults with ``physics``
-    (a policy file's record, as JSON) and dotted ``overrides`` of the env config ("env."
-    may lead them), read, never changed."""
+def training_config(env_name: str, physics: str = "", overrides: tuple[str, ...] = ()):
+    """The task's env config with the physics the policy trained with: its defaults with
+    ``physics`` (a policy file's record, as JSON) and dotted ``overrides`` of the env config
+    ("env." may lead them). The terrain is the task's default (``policy_terrain`` reads the
+    file's)."""
     import envs  # noqa: F401  (registers the task definitions)
     from jaxloco.evaluation.evaluate import trained_config
     from jaxloco.running.experiment import override_env
     from jaxloco.tasks import get_task
 
-    task = get_task(env_name)
     meta = {"env": env_name, "physics": json.loads(physics) if physics else None}
-    config = override_env(env_name, trained_config(task, meta, env_name),
-                          [o if o.startswith("env.") else f"env.{o}" for o in overrides])
-    return task.make(config).mj_model
+    return override_env(env_name, trained_config(get_task(env_name), meta, env_name),
+                        [o if o.startswith("env.") else f"env.{o}" for o in overrides])
 
 
-def scene(policy, variant: str, train_overrides: tuple[str, ...] = ()):
-    """The stock scene with ``variant``'s settings taken from the policy's training model
-    (its file's physics, then ``train_overrides``, e.g. for a file without them)."""
-    from jaxloco.evaluation.sim2sim import native_model
+@functools.lru_cache(maxsize=None)
+def training_model(env_name: str, physics: str = "", overrides: tuple[str, ...] = ()):
+    """The MuJoCo model the task's MJX model is built from (``training_config``'s), read,
+    never changed."""
+    from jaxloco.tasks import get_task
 
-    return with_training(native_model(policy.meta["robot"]), policy, parts_of(variant),
+    config = training_config(env_name, physics, overrides)  # registers the tasks first
+    return get_task(env_name).make(config).mj_model
+
+
+def recorded_physics(policy) -> str:
+    """The policy file's training physics as JSON ("{}" for a file without it): a cache key."""
+    return json.dumps(policy.meta.get("physics") or {})
+
+
+def policy_terrain(policy):
+    """The height field the policy trained on (its file's terrain config), or None."""
+    import envs  # noqa: F401  (registers the task definitions)
+    from jaxloco.evaluation.evaluate import trained_config
+    from jaxloco.sim import terrain as T
+    from jaxloco.tasks import get_task
+
+    config = trained_config(get_task(policy.meta["env"]), policy.meta, policy.meta["env"])
+    return T.generate(config.terrain) if getattr(config, "terrain_enabled", False) else None
+
+
+def scene(policy, variant: str, train_overrides: tuple[str, ...] = (), terrain=None):
+    """The stock scene (on ``terrain``'s height field, if given) with ``variant``'s settings
+    taken from the policy's training model (its file's physics, then ``train_overrides``,
+    e.g. for a file without them)."""
+    from jaxloco.evaluation.sim2sim import collide_only, native_model, stock_spec
+    from jaxloco.robots import get_robot
+
+    parts = parts_of(variant)
+    spec = stock_spec(policy.meta["robot"])
+    if "colliders" in parts:  # on the spec: the robot's own shapes are named there
+        physics = training_config(policy.meta["env"], recorded_physics(policy),
+                                  tuple(train_overrides)).physics
+        collide_only(spec, get_robot(policy.meta["robot"]), tuple(physics.colliders))
+    return with_training(native_model(policy.meta["robot"], terrain, spec), policy, parts,
                          train_overrides)
 
 
 def with_training(model, policy, parts: tuple[str, ...], train_overrides: tuple[str, ...] = ()):
     """``model`` (a native scene with the policy's robot) with the settings ``parts`` set to
-    the policy's training model's, in place; returned."""
+    the policy's training model's, in place; returned. ("colliders" is left to ``scene``,
+    which sets it on the spec.)"""
     import mujoco
     import numpy as np
 
+    from jaxloco.robots import get_robot
+
     if not parts:
         return model
-    train = training_model(policy.meta["env"], json.dumps(policy.meta.get("physics") or {}),
-                           tuple(train_overrides))
+    train = training_model(policy.meta["env"], recorded_physics(policy), tuple(train_overrides))
     if "integrator" in parts:
         model.opt.timestep, model.opt.integrator = train.opt.timestep, train.opt.integrator
         euler_damp = int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
@@ -101,6 +154,15 @@ def with_training(model, policy, parts: tuple[str, ...], train_overrides: tuple[
         for name in policy.joint_names:
             model.dof_frictionloss[model.joint(name).dofadr[0]] = (
                 train.dof_frictionloss[train.joint(name).dofadr[0]])
+    if "foot_friction" in parts:  # every shape of the foot bodies (the stock's are unnamed)
+        robot = get_robot(policy.meta["robot"])
+        nominal = {float(train.geom(n).friction[0]) for names in robot.foot_geoms
+                   for n in names}
+        if len(nominal) != 1:
+            raise ValueError(f"foot_friction: the training feet have frictions {nominal}")
+        bodies = [model.body(b).id for b in robot.foot_bodies]
+        colliding = (model.geom_contype != 0) | (model.geom_conaffinity != 0)
+        model.geom_friction[np.isin(model.geom_bodyid, bodies) & colliding, 0] = nominal.pop()
     if "self_collision" in parts:
         robot = model.geom_bodyid != 0
         on = (model.geom_contype != 0) | (model.geom_conaffinity != 0)
@@ -112,20 +174,24 @@ def with_training(model, policy, parts: tuple[str, ...], train_overrides: tuple[
     return model
 
 
-def run_variant(job: tuple) -> dict:
+def run_variant(job: dict) -> dict:
+    """One variant's native episodes (``job``: main's arguments for it); its report row."""
     import numpy as np
 
     from jaxloco.deployment.numpy_policy import NumpyPolicy
     from jaxloco.evaluation.sim2sim import evaluate_native
 
-    path, variant, commands, episodes, seconds, seed, train_set = job
-    policy = NumpyPolicy.load(path)
-    model = scene(policy, variant, train_set)
-    report = evaluate_native(policy, np.asarray(commands), episodes, seconds, seed=seed,
-                             model=model)
-    return {"variant": variant, "timestep": float(model.opt.timestep),
+    policy = NumpyPolicy.load(job["policy"])
+    on_tiles = job["levels"] is not None or job["terrain_types"] is not None
+    terrain = policy_terrain(policy) if on_tiles else None
+    model = scene(policy, job["variant"], job["train_set"], terrain)
+    report = evaluate_native(policy, np.asarray(job["commands"]), job["episodes"],
+                             job["seconds"], seed=job["seed"], model=model, terrain=terrain,
+                             levels=job["levels"], terrain_types=job["terrain_types"])
+    return {"variant": job["variant"], "timestep": float(model.opt.timestep),
             "integrator": int(model.opt.integrator), "iterations": int(model.opt.iterations),
-            "overall": report["overall"], "per_command": report["per_command"]}
+            **{k: report[k] for k in ("overall", "per_command", "per_terrain_type",
+                                      "per_level") if k in report}}
 
 
 def against_mjx(row: dict, mjx: dict) -> None:
@@ -161,6 +227,11 @@ def main() -> int:
                         help="env config overrides of the training model (env.physics.joint_"
                         "frictionloss=0 ...), after the policy file's own physics; for files "
                         "exported without them, whose training model is the task's default")
+    parser.add_argument("--levels", type=int, nargs="+", default=None,
+                        help="terrain task: run on these levels of its height field")
+    parser.add_argument("--terrain-types", nargs="+", default=None, metavar="TYPE",
+                        help="terrain task: run on these sub-terrains (default with --levels: "
+                        "all)")
     parser.add_argument("--out", type=Path, help="also write the JSON here")
     args = parser.parse_args()
     if not Path(args.policy).is_file():
@@ -173,6 +244,9 @@ def main() -> int:
     from jaxloco.deployment.numpy_policy import NumpyPolicy
 
     meta = NumpyPolicy.load(args.policy).meta  # the workers load their own copy
+    if (args.levels or args.terrain_types) and not meta.get("terrain"):
+        raise SystemExit(f"error: --levels / --terrain-types: {args.policy} was trained on a "
+                         f"flat task ({meta['env']})")
     commands = DEFAULT_COMMANDS if not args.command else args.command
     if args.grid:
         import envs  # noqa: F401  (registers the task definitions)
@@ -182,8 +256,10 @@ def main() -> int:
         task = get_task(meta["env"])
         commands = ev.command_grid(ev.grid_for(task.config().commands)).tolist()
     commands = [tuple(float(x) for x in c) for c in commands]
-    jobs = [(args.policy, v, commands, args.episodes, args.seconds, args.seed,
-             tuple(args.train_set)) for v in args.variants]
+    jobs = [{"policy": args.policy, "variant": v, "commands": commands,
+             "episodes": args.episodes, "seconds": args.seconds, "seed": args.seed,
+             "train_set": tuple(args.train_set), "levels": args.levels,
+             "terrain_types": args.terrain_types} for v in args.variants]
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         rows = list(pool.map(run_variant, jobs))
     stock = next((r for r in rows if r["variant"] == "stock"), None)
@@ -194,12 +270,16 @@ def main() -> int:
             for err in ("lin_vel_error", "ang_vel_error"):
                 row["overall"][f"{err}_over_stock"] = row["overall"][err] / stock["overall"][err]
         o = row["overall"]
+        success = {t: round(r["success_rate"], 3)
+                   for t, r in row.get("per_terrain_type", {}).items()}
         print(json.dumps({"variant": row["variant"], **{k: round(v, 4) for k, v in o.items()
-                                                        if isinstance(v, float)}}), flush=True)
+                                                        if isinstance(v, float)},
+                          **({"success": success} if success else {})}), flush=True)
     result = {"policy": args.policy,
               "train_physics": meta.get("physics") or "the task's defaults",
               "train_set": args.train_set, "commands": commands, "episodes": args.episodes,
-              "seed": args.seed, "device": "cpu (native MuJoCo)", "rows": rows}
+              "seed": args.seed, "levels": args.levels, "terrain_types": args.terrain_types,
+              "device": "cpu (native MuJoCo)", "rows": rows}
     write_json(args.out, result, indent=1)
     return 0
 

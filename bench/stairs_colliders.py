@@ -29,34 +29,16 @@ from jaxloco.running.rundir import write_json  # noqa: E402  (after the path)
 
 def scene(robot, step_height: float, sets: str):
     """The stairs scene with the stock robot, only the feet and ``sets`` colliding (unless
-    ``sets`` is "all")."""
-    from jaxloco.evaluation.sim2sim import stairs_model, stock_spec
+    ``sets`` is "all"); SystemExit on a set the robot has not."""
+    from jaxloco.evaluation.sim2sim import collide_only, stairs_model, stock_spec
 
     spec = stock_spec(robot.name)
     if sets != "all":
-        on = chosen_geoms(robot, sets)
-        if robot.prepare is not None:
-            robot.prepare(spec)  # names the stock shapes and adds jaxloco's own
-        for geom in spec.geoms:
-            if geom.parent.name == "world":  # the floor (the stairs come later)
-                continue
-            geom.contype, geom.conaffinity = (0, 1) if geom.name in on else (0, 0)
-        found = {g.name for g in spec.geoms} & on
-        if found != on:
-            raise SystemExit(f"error: geoms {sorted(on - found)} are not in the stock model")
+        try:
+            collide_only(spec, robot, () if sets == "none" else tuple(sets.split(",")))
+        except ValueError as err:
+            raise SystemExit(f"error: --sets {sets}: {err}") from None
     return stairs_model(robot.name, step_height, spec=spec)
-
-
-def chosen_geoms(robot, sets: str) -> set[str]:
-    """The feet and the named sets' geoms ("none": the feet only); SystemExit on a set the
-    robot has not."""
-    from jaxloco.sim.robot import collider_geoms
-
-    try:
-        legs = collider_geoms(robot, () if sets == "none" else tuple(sets.split(",")))
-    except ValueError as err:
-        raise SystemExit(f"error: --sets {sets}: {err}") from None
-    return {n for names in robot.foot_geoms for n in names} | legs
 
 
 def main() -> int:
@@ -71,7 +53,8 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--train-parts", default="stock",
                         help="settings taken from the training model, as a bench/sim2sim_gap.py "
-                        "variant (e.g. integrator+solver+joint_friction; default stock: none)")
+                        "variant (e.g. integrator+solver+joint_friction; default stock: none; "
+                        "its colliders are what --sets chooses, so all means the others)")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
 
@@ -79,15 +62,21 @@ def main() -> int:
 
     from bench.sim2sim_gap import parts_of, with_training
     from jaxloco.deployment.numpy_policy import NumpyPolicy
-    from jaxloco.evaluation.sim2sim import evaluate_stairs
+    from jaxloco.evaluation.sim2sim import evaluate_stairs, training_geoms
     from jaxloco.robots import get_robot
 
     parts = parts_of(args.train_parts, "--train-parts")
+    if "colliders" in parts and args.train_parts != "all":
+        raise SystemExit("error: --train-parts: the colliders are what --sets chooses")
+    parts = tuple(p for p in parts if p != "colliders")  # "all": every other part
     policy = NumpyPolicy.load(args.policy)
     robot = get_robot(policy.meta["robot"])
     for sets in args.sets:  # every choice is checked before the first runs
-        if sets != "all":
-            chosen_geoms(robot, sets)
+        if sets not in ("all", "none"):
+            try:
+                training_geoms(robot, tuple(sets.split(",")))
+            except ValueError as err:
+                raise SystemExit(f"error: --sets {sets}: {err}") from None
     commands = np.array([[v, 0.0, 0.0] for v in args.speeds])
     rows = []
     for sets in args.sets:

@@ -279,3 +279,37 @@ def test_stairs_collider_bench_switches_only_the_named_shapes():
         assert all(m.geom_contype[g] for g in world)  # floor and steps still collide
     with pytest.raises(SystemExit, match="no collider sets \\['elbows'\\]"):
         scene(robot, 0.2, "elbows")
+
+
+def test_gap_bench_colliders_variant_on_the_training_terrain():
+    """bench/sim2sim_gap.py on a terrain policy: the scene holds the policy's height field,
+    "colliders" leaves the training model's shapes (here the feet) as the robot's only
+    colliding ones, with the terrain and not with each other, and evaluate_native runs its
+    tiles in that scene."""
+    from bench.sim2sim_gap import policy_terrain, scene
+    from jaxloco.deployment.numpy_policy import NumpyPolicy
+    from jaxloco.evaluation.sim2sim import training_geoms
+    from jaxloco.robots import get_robot
+
+    policy = NumpyPolicy.load("policies/g1_rough.npz")
+    terrain = policy_terrain(policy)
+    stock = scene(policy, "stock", terrain=terrain)
+    own = scene(policy, "colliders", terrain=terrain)
+    for m in (stock, own):
+        assert m.nhfield == 1 and m.hfield_nrow[0] == terrain.mujoco_hfield()[0].shape[0]
+    mine = [g for g in range(own.ngeom) if own.geom_bodyid[g] != 0]
+    on = {own.geom(g).name for g in mine if own.geom_conaffinity[g]}
+    assert on == training_geoms(get_robot("g1"), tuple(policy.meta["physics"]["colliders"]))
+    assert not any(own.geom_contype[g] for g in mine)
+    assert sum(bool(stock.geom_conaffinity[g]) for g in range(stock.ngeom)
+               if stock.geom_bodyid[g] != 0) > len(on)
+    feet = np.isin(stock.geom_bodyid, [stock.body(b).id for b in get_robot("g1").foot_bodies])
+    gripped = scene(policy, "foot_friction", terrain=terrain)
+    assert np.sum(stock.geom_friction[feet, 0] == 0.6) == 8  # the stock G1's foot spheres
+    np.testing.assert_array_equal(gripped.geom_friction[feet, 0], 1.0)  # the training model's
+    np.testing.assert_array_equal(gripped.geom_friction[~feet], stock.geom_friction[~feet])
+    report = evaluate_native(policy, np.array([[0.5, 0.0, 0.0]]), 2, episode_s=0.1,
+                             model=own, terrain=terrain, levels=[9],
+                             terrain_types=["pyramid_slope"])
+    assert set(report["per_terrain_type"]) == {"pyramid_slope"}
+    assert report["per_level"][0]["level"] == 9

@@ -49,10 +49,13 @@ def stock_spec(robot: str) -> mujoco.MjSpec:
     return spec
 
 
-def native_model(robot: str, terrain: Terrain | None = None) -> mujoco.MjModel:
-    """The robot's stock Menagerie scene, every collision shape active; on ``terrain``'s
-    height field (the one MJX trains on) in place of the floor plane, if given."""
-    spec = stock_spec(robot)
+def native_model(robot: str, terrain: Terrain | None = None,
+                 spec: mujoco.MjSpec | None = None) -> mujoco.MjModel:
+    """The robot's stock Menagerie scene, every collision shape active (or ``spec``, a stock
+    scene edited beforehand, e.g. by ``collide_only``; the terrain is added to it in place);
+    on ``terrain``'s height field (the one MJX trains on) in place of the floor plane, if
+    given."""
+    spec = stock_spec(robot) if spec is None else spec
     if terrain is not None:
         for geom in [g for g in spec.geoms if g.type == mujoco.mjtGeom.mjGEOM_PLANE]:
             spec.delete(geom)
@@ -62,6 +65,35 @@ def native_model(robot: str, terrain: Terrain | None = None) -> mujoco.MjModel:
         spec.worldbody.add_geom(name="terrain", type=mujoco.mjtGeom.mjGEOM_HFIELD,
                                 hfieldname="terrain", pos=list(pos), rgba=[0.55, 0.6, 0.55, 1])
     return spec.compile()
+
+
+def training_geoms(robot, sets: tuple[str, ...]) -> set[str]:
+    """Names of the robot's shapes that collide in its MJX training model with the collider
+    ``sets`` (``PhysicsConfig.colliders``): the feet's and the sets'. ValueError on a set the
+    robot has not."""
+    from jaxloco.sim.robot import collider_geoms
+
+    return {n for names in robot.foot_geoms for n in names} | collider_geoms(robot, sets)
+
+
+def collide_only(spec: mujoco.MjSpec, robot, sets: tuple[str, ...]) -> mujoco.MjSpec:
+    """``spec`` (a stock scene of ``robot``, a ``Robot``) edited in place so that of the
+    robot's shapes only those of ``training_geoms(robot, sets)`` collide, with the world and
+    not with each other, as in the MJX training model (its self-collision pairs aside); the
+    robot's own shapes are named and added first (``Robot.prepare``). ValueError on an
+    unknown set, or on a shape the stock model lacks. The torso's shapes collide with nothing
+    then, so ``NativeRobot.torso_on_ground`` cannot see a torso on the ground: a fall is then
+    seen only by base height and tilt."""
+    on = training_geoms(robot, sets)
+    if robot.prepare is not None:
+        robot.prepare(spec)
+    for geom in spec.geoms:
+        if geom.parent.name != "world":  # the floor, terrain and stairs keep colliding
+            geom.contype, geom.conaffinity = (0, 1) if geom.name in on else (0, 0)
+    missing = on - {g.name for g in spec.geoms}
+    if missing:
+        raise ValueError(f"geoms {sorted(missing)} are not in the stock model")
+    return spec
 
 
 def rotation_matrix(q: np.ndarray) -> np.ndarray:
@@ -202,13 +234,15 @@ def evaluate_native(policy: NumpyPolicy, commands: np.ndarray, episodes_per_comm
     columns) of the chosen ``levels`` and ``terrain_types`` as the MJX evaluation places
     them, starting within ``pos_xy`` of the tile's centre; the report adds success and
     distance per terrain type and level. model: run in this scene instead of the stock one
-    (``bench/sim2sim_gap.py`` changes one physics setting of it at a time; not with terrain).
+    (``bench/sim2sim_gap.py`` changes one physics setting of it at a time); with terrain, one
+    built on it (``native_model(robot, terrain, spec)``).
     """
     if terrain is None and (levels is not None or terrain_types is not None):
         raise TileSelectionError("terrain levels and types need a task with terrain; this one "
                                  "is flat")
-    if model is not None and terrain is not None:
-        raise ValueError("evaluate_native: pass a model or a terrain, not both")
+    if model is not None and terrain is not None and model.nhfield == 0:
+        raise ValueError("evaluate_native: the model has no height field for the terrain; build "
+                         "it with native_model(robot, terrain)")
     sim = NativeRobot(policy, model if model is not None
                       else native_model(policy.meta["robot"], terrain))
     min_base_height = policy.meta["termination"]["min_base_height"]
