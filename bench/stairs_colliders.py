@@ -62,8 +62,9 @@ def main() -> int:
 
     from bench.sim2sim_gap import parts_of, with_training
     from jaxloco.deployment.numpy_policy import NumpyPolicy
-    from jaxloco.evaluation.sim2sim import evaluate_stairs, training_geoms
+    from jaxloco.evaluation.sim2sim import evaluate_stairs
     from jaxloco.robots import get_robot
+    from jaxloco.sim.robot import training_geoms
 
     parts = parts_of(args.train_parts, "--train-parts")
     if "colliders" in parts and args.train_parts != "all":

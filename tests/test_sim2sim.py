@@ -288,7 +288,7 @@ def test_gap_bench_colliders_variant_on_the_training_terrain():
     tiles in that scene."""
     from bench.sim2sim_gap import policy_terrain, scene
     from jaxloco.deployment.numpy_policy import NumpyPolicy
-    from jaxloco.evaluation.sim2sim import training_geoms
+    from jaxloco.sim.robot import training_geoms
     from jaxloco.robots import get_robot
 
     policy = NumpyPolicy.load("policies/g1_rough.npz")

@@ -67,32 +67,19 @@ def native_model(robot: str, terrain: Terrain | None = None,
     return spec.compile()
 
 
-def training_geoms(robot, sets: tuple[str, ...]) -> set[str]:
-    """Names of the robot's shapes that collide in its MJX training model with the collider
-    ``sets`` (``PhysicsConfig.colliders``): the feet's and the sets'. ValueError on a set the
-    robot has not."""
-    from jaxloco.sim.robot import collider_geoms
-
-    return {n for names in robot.foot_geoms for n in names} | collider_geoms(robot, sets)
-
-
 def collide_only(spec: mujoco.MjSpec, robot, sets: tuple[str, ...]) -> mujoco.MjSpec:
     """``spec`` (a stock scene of ``robot``, a ``Robot``) edited in place so that of the
-    robot's shapes only those of ``training_geoms(robot, sets)`` collide, with the world and
-    not with each other, as in the MJX training model (its self-collision pairs aside); the
-    robot's own shapes are named and added first (``Robot.prepare``). ValueError on an
-    unknown set, or on a shape the stock model lacks. The torso's shapes collide with nothing
-    then, so ``NativeRobot.torso_on_ground`` cannot see a torso on the ground: a fall is then
-    seen only by base height and tilt."""
-    on = training_geoms(robot, sets)
+    robot's shapes only those of its training model with the collider ``sets`` collide, with
+    the world and not with each other (``jaxloco.sim.robot.collide_only``), the robot's own
+    shapes named and added first (``Robot.prepare``). ValueError on an unknown set, or on a
+    shape the stock model lacks. The torso's shapes collide with nothing then, so
+    ``NativeRobot.torso_on_ground`` cannot see a torso on the ground: a fall is then seen only
+    by base height and tilt."""
+    from jaxloco.sim import robot as sim_robot
+
     if robot.prepare is not None:
         robot.prepare(spec)
-    for geom in spec.geoms:
-        if geom.parent.name != "world":  # the floor, terrain and stairs keep colliding
-            geom.contype, geom.conaffinity = (0, 1) if geom.name in on else (0, 0)
-    missing = on - {g.name for g in spec.geoms}
-    if missing:
-        raise ValueError(f"geoms {sorted(missing)} are not in the stock model")
+    sim_robot.collide_only(spec, robot, sets)
     return spec
 
 

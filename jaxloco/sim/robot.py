@@ -197,22 +197,15 @@ def build_spec(robot: Robot, physics: PhysicsConfig = PhysicsConfig(), *, visual
             spec.delete(mesh)
     feet = {name for names in robot.foot_geoms for name in names}
     legs = collider_geoms(robot, physics.colliders)
-    found = set()
+    collide_only(spec, robot, physics.colliders)  # meshes kept for rendering collide with nothing
     for geom in spec.geoms:
-        if geom.name in feet or geom.name in legs:
-            if geom.name in legs and int(geom.type) not in _PRIMITIVES:
-                raise ValueError(f"robot {robot.name}: collider {geom.name} is not a box, "
-                                 "capsule or sphere")
-            found.add(geom.name)
-            geom.contype, geom.conaffinity = 0, 1
+        if geom.name in legs and int(geom.type) not in _PRIMITIVES:
+            raise ValueError(f"robot {robot.name}: collider {geom.name} is not a box, "
+                             "capsule or sphere")
+        if geom.name in feet | legs:
             geom.condim = 3
-            if geom.name in feet:
-                geom.friction = [physics.foot_friction, 0.005, 0.0001]
-        else:  # meshes kept for rendering must not collide either
-            geom.contype, geom.conaffinity = 0, 0
-    if found != feet | legs:
-        raise ValueError(f"robot {robot.name}: geoms {sorted(feet | legs - found)} are not in "
-                         "the model")
+        if geom.name in feet:
+            geom.friction = [physics.foot_friction, 0.005, 0.0001]
     unknown = sorted(set(physics.self_collisions) - set(robot.self_collisions))
     if unknown:
         raise ValueError(f"env.physics.self_collisions: robot {robot.name} has no sets "
@@ -260,6 +253,29 @@ def collider_geoms(robot: Robot, sets: tuple[str, ...]) -> set[str]:
         raise ValueError(f"env.physics.colliders: robot {robot.name} has no collider sets "
                          f"{unknown} (it has {', '.join(sorted(robot.colliders)) or 'none'})")
     return {name for key in sets for name in robot.colliders[key]}
+
+
+def training_geoms(robot: Robot, sets: tuple[str, ...]) -> set[str]:
+    """Names of the robot's shapes that collide in its MJX training model with the collider
+    ``sets`` (``PhysicsConfig.colliders``): the feet's and the sets'. ValueError on a set the
+    robot has not."""
+    return {n for names in robot.foot_geoms for n in names} | collider_geoms(robot, sets)
+
+
+def collide_only(spec: mujoco.MjSpec, robot: Robot, sets: tuple[str, ...]) -> set[str]:
+    """Edit ``spec`` (a model of ``robot``, already ``Robot.prepare``d) in place so that of
+    the robot's shapes only ``training_geoms(robot, sets)`` collide, with the world and not
+    with each other (contype 0, conaffinity 1; every other robot shape 0, 0), as in the MJX
+    training model; world shapes are left as they are. Returns those names; ValueError on an
+    unknown set or on a shape the model lacks."""
+    on = training_geoms(robot, sets)
+    for geom in spec.geoms:
+        if geom.parent.name != "world":
+            geom.contype, geom.conaffinity = (0, 1) if geom.name in on else (0, 0)
+    missing = on - {g.name for g in spec.geoms}
+    if missing:
+        raise ValueError(f"robot {robot.name}: geoms {sorted(missing)} are not in the model")
+    return on
 
 
 def name_geoms(spec: mujoco.MjSpec, body: str, kind: mujoco.mjtGeom,
