@@ -129,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
         seconds = args.seconds or task_config.episode_length_s
         if args.scene == "stairs":
             return _stairs(args, policy, path, name, per, seconds)
-        terrain = T.generate(task_config.terrain) if task_config.terrain_enabled else None
+        terrain = T.of_config(task_config)
         ground = "its terrain grid" if terrain is not None else "a floor"
         print(f"sim-to-sim: {path} in native MuJoCo (stock {policy.meta['robot']} model on "
               f"{ground}), {len(commands)} commands x {per} episodes of {seconds:.0f} s")

@@ -75,7 +75,7 @@ def parts_of(variant: str, flag: str = "--variants") -> tuple[str, ...]:
 def training_config(env_name: str, physics: str = "", overrides: tuple[str, ...] = ()):
     """The task's env config with the physics the policy trained with: its defaults with
     ``physics`` (a policy file's record, as JSON) and dotted ``overrides`` of the env config
-    ("env." may lead them). The terrain is the task's default (``policy_terrain`` reads the
+    ("env." may lead them). The terrain is the task's default (``policy_config`` has the
     file's)."""
     import envs  # noqa: F401  (registers the task definitions)
     from jaxloco.evaluation.evaluate import trained_config
@@ -102,15 +102,15 @@ def recorded_physics(policy) -> str:
     return json.dumps(policy.meta.get("physics") or {})
 
 
-def policy_terrain(policy):
-    """The height field the policy trained on (its file's terrain config), or None."""
+def policy_config(policy):
+    """The policy's task config as it trained (its file's terrain and physics), as eval.py
+    reads it: ``jaxloco.sim.terrain.of_config`` gives its height field, ``reset.pos_xy`` the
+    spread of its starts around a tile's centre."""
     import envs  # noqa: F401  (registers the task definitions)
     from jaxloco.evaluation.evaluate import trained_config
-    from jaxloco.sim import terrain as T
     from jaxloco.tasks import get_task
 
-    config = trained_config(get_task(policy.meta["env"]), policy.meta, policy.meta["env"])
-    return T.generate(config.terrain) if getattr(config, "terrain_enabled", False) else None
+    return trained_config(get_task(policy.meta["env"]), policy.meta, policy.meta["env"])
 
 
 def scene(policy, variant: str, train_overrides: tuple[str, ...] = (), terrain=None):
@@ -180,14 +180,17 @@ def run_variant(job: dict) -> dict:
 
     from jaxloco.deployment.numpy_policy import NumpyPolicy
     from jaxloco.evaluation.sim2sim import evaluate_native
+    from jaxloco.sim import terrain as T
 
     policy = NumpyPolicy.load(job["policy"])
+    config = policy_config(policy)
     on_tiles = job["levels"] is not None or job["terrain_types"] is not None
-    terrain = policy_terrain(policy) if on_tiles else None
+    terrain = T.of_config(config) if on_tiles else None
     model = scene(policy, job["variant"], job["train_set"], terrain)
     report = evaluate_native(policy, np.asarray(job["commands"]), job["episodes"],
                              job["seconds"], seed=job["seed"], model=model, terrain=terrain,
-                             levels=job["levels"], terrain_types=job["terrain_types"])
+                             levels=job["levels"], terrain_types=job["terrain_types"],
+                             pos_xy=config.reset.pos_xy)
     return {"variant": job["variant"], "timestep": float(model.opt.timestep),
             "integrator": int(model.opt.integrator), "iterations": int(model.opt.iterations),
             **{k: report[k] for k in ("overall", "per_command", "per_terrain_type",

@@ -286,13 +286,14 @@ def test_gap_bench_colliders_variant_on_the_training_terrain():
     "colliders" leaves the training model's shapes (here the feet) as the robot's only
     colliding ones, with the terrain and not with each other, and evaluate_native runs its
     tiles in that scene."""
-    from bench.sim2sim_gap import policy_terrain, scene
+    from bench.sim2sim_gap import policy_config, scene
     from jaxloco.deployment.numpy_policy import NumpyPolicy
-    from jaxloco.sim.robot import training_geoms
     from jaxloco.robots import get_robot
+    from jaxloco.sim import terrain as T
+    from jaxloco.sim.robot import training_geoms
 
     policy = NumpyPolicy.load("policies/g1_rough.npz")
-    terrain = policy_terrain(policy)
+    terrain = T.of_config(policy_config(policy))
     stock = scene(policy, "stock", terrain=terrain)
     own = scene(policy, "colliders", terrain=terrain)
     for m in (stock, own):

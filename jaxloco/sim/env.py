@@ -156,7 +156,7 @@ class RobotEnv(Env):
         self.config = config
         self.robot: rb.Robot = get_robot(config.robot)
         precision.check(config.physics.matmul_precision, "env.physics.matmul_precision")
-        self.terrain = T.generate(config.terrain) if config.terrain_enabled else None
+        self.terrain = T.of_config(config)
         hfield = self.terrain.mujoco_hfield() if self.terrain is not None else None
         spec = rb.build_spec(self.robot, config.physics, visual=visual, hfield=hfield)
         self.add_to_scene(spec)

@@ -157,6 +157,12 @@ def generate(cfg: TerrainConfig) -> Terrain:
                    types=types, config=cfg)
 
 
+def of_config(config) -> Terrain | None:
+    """The terrain of an env config (one with ``terrain`` and ``terrain_enabled``), or None
+    for a flat one."""
+    return generate(config.terrain) if config.terrain_enabled else None
+
+
 def height_at(heights, x0: float, spacing: float, xy):
     """Surface height under [..., 2] world points (JAX arrays), MuJoCo's triangulation;
     clamped at the edges."""
