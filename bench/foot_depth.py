@@ -11,8 +11,8 @@ let it in. Per variant (bench/sim2sim_gap.py's scenes) and episode: control step
 a fall or the end), the lowest centre height and the share of steps with some centre under
 the surface. Only spherical foot shapes are read (the G1's; the H1's feet are capsules). A
 fall ends an episode by base height and tilt (not torso contact, which the "colliders" scene
-cannot see) or a non-finite state. The starts are drawn here (tile centre +-0.5 m, random
-yaw), not eval.py's.
+cannot see) or a non-finite state. The starts are drawn here (within the task's reset
+spread of the tile centre, random yaw), not eval.py's.
 """
 
 from __future__ import annotations
@@ -30,9 +30,6 @@ def episode_depths(sim, start, yaw: float, command, steps: int, spheres) -> dict
     """One native episode from ``start``: its control steps and foot-centre heights."""
     import numpy as np
 
-    from jaxloco.evaluation.sim2sim import rotation_matrix
-
-    term = sim.policy.meta["termination"]
     sim.reset(start, yaw=yaw)
     lowest, under, run = np.inf, 0, 0
     for _ in range(steps):
@@ -44,9 +41,7 @@ def episode_depths(sim, start, yaw: float, command, steps: int, spheres) -> dict
         height = pos[:, 2] - sim.ground(pos[:, :2])
         lowest, run = min(lowest, float(height.min())), run + 1
         under += int(height.min() < 0)
-        rot = rotation_matrix(d.qpos[3:7])
-        if (d.qpos[2] - sim.ground(d.qpos[None, :2])[0] < term["min_base_height"]
-                or rot[2, 2] < np.cos(term["max_tilt"])):
+        if sim.fell(sim.ground(d.qpos[None, :2])[0], torso=False):
             break
     return {"steps": run, "lowest_centre_m": lowest, "share_under": under / max(run, 1)}
 
@@ -68,16 +63,18 @@ def main() -> int:
     import mujoco
     import numpy as np
 
-    from bench.sim2sim_gap import parts_of, policy_terrain, scene
+    from bench.sim2sim_gap import parts_of, policy_config, scene
     from jaxloco.deployment.numpy_policy import NumpyPolicy
     from jaxloco.evaluation.sim2sim import NativeRobot
     from jaxloco.evaluation.tiles import column_types, terrain_columns, tile_placement
     from jaxloco.robots import get_robot
+    from jaxloco.sim import terrain as T
 
     for v in args.variants:
         parts_of(v)
     policy = NumpyPolicy.load(args.policy)
-    terrain = policy_terrain(policy)
+    config = policy_config(policy)
+    terrain = T.of_config(config)
     if terrain is None:
         raise SystemExit(f"error: --policy {args.policy} was trained on a flat task")
     cfg = terrain.config
@@ -97,7 +94,8 @@ def main() -> int:
             raise SystemExit(f"error: {policy.meta['robot']}'s feet have no spheres to read")
         sim, rng = NativeRobot(policy, model), np.random.default_rng(args.seed)
         for e in range(args.episodes):
-            start = terrain.origins[levels[e], cols[e], :2] + rng.uniform(-0.5, 0.5, 2)
+            spread = config.reset.pos_xy
+            start = terrain.origins[levels[e], cols[e], :2] + rng.uniform(-spread, spread, 2)
             row = {"variant": variant, "terrain_type": str(column_types(terrain)[cols[e]]),
                    "level": int(levels[e]),
                    **episode_depths(sim, start, float(rng.uniform(-np.pi, np.pi)), command,

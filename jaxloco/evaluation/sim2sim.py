@@ -135,6 +135,18 @@ class NativeRobot:
                     return True
         return False
 
+    def fell(self, ground: float, torso: bool = True) -> bool:
+        """Whether the state ends the episode by the policy file's terminations: a non-finite
+        state, the base under ``min_base_height`` above ``ground`` (the ground height under
+        it), tilted past ``max_tilt``, or (``torso``) the torso on the ground."""
+        d, term = self.data, self.policy.meta["termination"]
+        if not np.all(np.isfinite(d.qpos)):
+            return True
+        rot = rotation_matrix(d.qpos[3:7])
+        return bool(d.qpos[2] - ground < term["min_base_height"]
+                    or -rot[2, 2] > -np.cos(term["max_tilt"])
+                    or (torso and self.torso_on_ground()))
+
     def ground(self, xy: np.ndarray) -> np.ndarray:
         """Ground height under [N, 2] world points: a ray straight down onto the scene's
         ground geoms (the height field triangulated as MuJoCo collides with it)."""
@@ -232,8 +244,6 @@ def evaluate_native(policy: NumpyPolicy, commands: np.ndarray, episodes_per_comm
                          "it with native_model(robot, terrain)")
     sim = NativeRobot(policy, model if model is not None
                       else native_model(policy.meta["robot"], terrain))
-    min_base_height = policy.meta["termination"]["min_base_height"]
-    max_tilt = policy.meta["termination"]["max_tilt"]
     rng = np.random.default_rng(seed)
     steps = int(round(episode_s / policy.meta["ctrl_dt"]))
     n = len(commands) * episodes_per_command
@@ -267,9 +277,7 @@ def evaluate_native(policy: NumpyPolicy, commands: np.ndarray, episodes_per_comm
             acc["steps"][e] += 1
             acc["lin_err"][e] += np.linalg.norm(command[:2] - v_yaw)
             acc["ang_err"][e] += abs(command[2] - (rot @ d.qvel[3:6])[2])
-            height = d.qpos[2] - sim.ground(d.qpos[None, :2])[0]
-            if (height < min_base_height or -rot[2, 2] > -np.cos(max_tilt)
-                    or sim.torso_on_ground()):
+            if sim.fell(sim.ground(d.qpos[None, :2])[0]):
                 acc["fell"][e] = 1.0
                 break
         acc["distance"][e] = float(np.linalg.norm(sim.data.qpos[:2] - starts[e]))
@@ -314,7 +322,6 @@ def evaluate_stairs(policy: NumpyPolicy, step_height: float, commands: np.ndarra
     if model is None:
         model = stairs_model(policy.meta["robot"], step_height, steps, tread)
     sim = NativeRobot(policy, model)
-    term = policy.meta["termination"]
     rng = np.random.default_rng(seed)
     top_x = 1.0 + steps * tread + 0.2
     horizon = int(round(episode_s / policy.meta["ctrl_dt"]))
@@ -331,9 +338,7 @@ def evaluate_stairs(policy: NumpyPolicy, step_height: float, commands: np.ndarra
                     traj.append(d.qpos.copy())
                 ground = sim.ground(d.qpos[None, :2])[0]
                 climbed = max(climbed, ground)
-                rot = rotation_matrix(d.qpos[3:7])
-                if (not np.all(np.isfinite(d.qpos)) or d.qpos[2] - ground < term["min_base_height"]
-                        or -rot[2, 2] > -np.cos(term["max_tilt"]) or sim.torso_on_ground()):
+                if sim.fell(ground):
                     outcome["falls"] += 1
                     break
                 if d.qpos[0] > top_x and ground > (steps - 0.5) * step_height:
