@@ -27,15 +27,28 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from jaxloco.running.rundir import write_json  # noqa: E402  (after the path)
 
 
+def collider_sets(robot, sets: str) -> tuple[str, ...]:
+    """A --sets entry other than "all" as ``Robot.colliders`` names ("none": no set);
+    SystemExit on a set the robot has not."""
+    from jaxloco.sim.robot import collider_geoms
+
+    names = () if sets == "none" else tuple(sets.split(","))
+    try:
+        collider_geoms(robot, names)
+    except ValueError as err:
+        raise SystemExit(f"error: --sets {sets}: {err}") from None
+    return names
+
+
 def scene(robot, step_height: float, sets: str):
     """The stairs scene with the stock robot, only the feet and ``sets`` colliding (unless
-    ``sets`` is "all"); SystemExit on a set the robot has not."""
+    ``sets`` is "all"); SystemExit on a set the robot has not or a shape its model lacks."""
     from jaxloco.evaluation.sim2sim import collide_only, stairs_model, stock_spec
 
     spec = stock_spec(robot.name)
     if sets != "all":
         try:
-            collide_only(spec, robot, () if sets == "none" else tuple(sets.split(",")))
+            collide_only(spec, robot, collider_sets(robot, sets))
         except ValueError as err:
             raise SystemExit(f"error: --sets {sets}: {err}") from None
     return stairs_model(robot.name, step_height, spec=spec)
@@ -64,7 +77,6 @@ def main() -> int:
     from jaxloco.deployment.numpy_policy import NumpyPolicy
     from jaxloco.evaluation.sim2sim import evaluate_stairs
     from jaxloco.robots import get_robot
-    from jaxloco.sim.robot import training_geoms
 
     parts = parts_of(args.train_parts, "--train-parts")
     if "colliders" in parts and args.train_parts != "all":
@@ -73,11 +85,8 @@ def main() -> int:
     policy = NumpyPolicy.load(args.policy)
     robot = get_robot(policy.meta["robot"])
     for sets in args.sets:  # every choice is checked before the first runs
-        if sets not in ("all", "none"):
-            try:
-                training_geoms(robot, tuple(sets.split(",")))
-            except ValueError as err:
-                raise SystemExit(f"error: --sets {sets}: {err}") from None
+        if sets != "all":
+            collider_sets(robot, sets)
     commands = np.array([[v, 0.0, 0.0] for v in args.speeds])
     rows = []
     for sets in args.sets:

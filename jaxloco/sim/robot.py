@@ -197,12 +197,12 @@ def build_spec(robot: Robot, physics: PhysicsConfig = PhysicsConfig(), *, visual
             spec.delete(mesh)
     feet = {name for names in robot.foot_geoms for name in names}
     legs = collider_geoms(robot, physics.colliders)
-    collide_only(spec, robot, physics.colliders)  # meshes kept for rendering collide with nothing
+    on = collide_only(spec, robot, physics.colliders)  # rendering meshes collide with nothing
     for geom in spec.geoms:
         if geom.name in legs and int(geom.type) not in _PRIMITIVES:
             raise ValueError(f"robot {robot.name}: collider {geom.name} is not a box, "
                              "capsule or sphere")
-        if geom.name in feet | legs:
+        if geom.name in on:
             geom.condim = 3
         if geom.name in feet:
             geom.friction = [physics.foot_friction, 0.005, 0.0001]
