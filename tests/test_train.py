@@ -158,6 +158,26 @@ def test_milestones_need_enough_episodes():
     assert Milestones(8, rows).reached["fall_rate<=0.02"] == 1.5
 
 
+def test_milestones_wait_for_the_episodes_begun_after_a_reset():
+    """After the run's start and a lean resume (fresh, desynchronised envs), the episodes
+    that end within one episode length are partial ones: their fall rate is not read (on
+    g1_carry_box a resume's first iteration once gave falls 0 of 130 time-outs of 0.26 s)."""
+    from jaxloco.running.summary import Milestones
+
+    timeouts = {"episode/count": 130.0, "episode/fall_rate": 0.0}
+    falls = {"episode/count": 130.0, "episode/fall_rate": 0.5}
+    rows = [{"iteration": i, "env_steps": 32 * i, "wall_s": float(i),
+             **(timeouts if i in (2, 11) else falls)} for i in range(1, 14)]
+    # 2 iterations to settle after the start (1, 2) and after a resume at 10 (11, 12)
+    assert Milestones(8, rows, settle=2, fresh_envs=(0, 10)).reached == {}
+    # a resume that kept its envs: 11 is read; with 1 to settle, so is 2
+    assert Milestones(8, rows, settle=2, fresh_envs=(0,)).reached["fall_rate<=0.02"] == 11.0
+    assert Milestones(8, rows, settle=1, fresh_envs=(0,)).reached["fall_rate<=0.02"] == 2.0
+    # the tracking error is not an episode statistic: read at once
+    assert Milestones(8, [{**rows[0], "rollout/lin_vel_error": 0.1}], settle=2
+                      ).reached["lin_vel_error<0.2"] == 1.0
+
+
 def test_nan_stop_says_what_is_kept(tmp_path):
     from jaxloco.running import loop
     from jaxloco.running.metrics import Logger

@@ -334,7 +334,7 @@ def _train(config: ExperimentConfig, run_dir: Path, env: Any, trainer: Any,
             state = jax.device_put(state, jax.devices()[0])  # program (and cache entry) for both
         if history is not None:
             state, iteration, skipped = resuming.restore(ckpt, trainer, state, lean)
-            resumes = resuming.record(run_dir, config, *history, iteration, skipped)
+            resumes = resuming.record(run_dir, config, *history, iteration, skipped, lean)
             rows = cut_log(run_dir, iteration)
             print(f"resumed {run_dir} at iteration {iteration}")
         else:
@@ -345,7 +345,11 @@ def _train(config: ExperimentConfig, run_dir: Path, env: Any, trainer: Any,
             programs[signature] = trainer.train_step.lower(state).compile()
         compiled = programs[signature]
         compile_s = time.time() - compile_start
-        milestones = Milestones(config.ppo.num_envs, rows)
+        # resumes recorded before "fresh_envs" was: as this one (a lean run stays lean)
+        fresh = (0, *(r["iteration"] for r in resumes if r.get("fresh_envs", lean)))
+        milestones = Milestones(config.ppo.num_envs, rows,
+                                settle=-(-env.episode_steps // config.ppo.unroll_length),
+                                fresh_envs=fresh)
         wall_offset = resuming.wall_offset(rows)
 
         def save(done: int, state: Any) -> None:

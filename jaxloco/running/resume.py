@@ -111,11 +111,13 @@ def restore(ckpt: checkpoint.Checkpointer, trainer: Any, state: Any, lean: bool
 
 
 def record(run_dir: Path, config: Any, resumes: list[dict[str, Any]],
-           changed: dict[str, list[Any]], step: int, skipped: dict[int, str]) -> list[dict]:
-    """Add this resume (where it started, what it changed, which checkpoints it skipped) to
-    config.json, which from now on holds the changed config. Returns the history."""
+           changed: dict[str, list[Any]], step: int, skipped: dict[int, str],
+           fresh_envs: bool) -> list[dict]:
+    """Add this resume (where it started, what it changed, which checkpoints it skipped,
+    whether its envs start afresh: a lean checkpoint holds none) to config.json, which from
+    now on holds the changed config. Returns the history."""
     entry = {"iteration": step, "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-             "changed": changed}
+             "changed": changed, "fresh_envs": fresh_envs}
     if skipped:
         entry["skipped_checkpoints"] = {str(k): v for k, v in skipped.items()}
     resumes = [*resumes, entry]

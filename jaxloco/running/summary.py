@@ -30,18 +30,33 @@ def min_episodes(num_envs: int) -> int:
 
 class Milestones:
     """The first training wall-clock (s), env step and iteration at which each milestone
-    holds, with the episodes that ended in that iteration."""
+    holds, with the episodes that ended in that iteration.
 
-    def __init__(self, num_envs: int, rows: list[Row] = ()):
+    Episode statistics are not read for ``settle`` iterations after each iteration in
+    ``fresh_envs`` (the run's start, and every resume that starts its envs afresh): the
+    episodes that end then began at the reset, at a random step of their length
+    (``desynchronize``), and are mostly time-outs of a fraction of an episode, so a fall rate
+    of 0 in them says nothing about the policy."""
+
+    def __init__(self, num_envs: int, rows: list[Row] = (), settle: int = 0,
+                 fresh_envs: tuple[int, ...] = (0,)):
         self.min_episodes = min_episodes(num_envs)
+        self.settle = settle
+        self.fresh_envs = list(fresh_envs)
         self.reached: dict[str, float] = {}
         for row in rows:  # the earlier part of a resumed run
             self.update(row, row["wall_s"], row["env_steps"], row["iteration"])
 
+    def settled(self, iteration: int) -> bool:
+        """Whether the episodes ending in ``iteration`` all began after the last env reset."""
+        return not any(r < iteration <= r + self.settle for r in self.fresh_envs)
+
     def update(self, row: Row, wall: float, env_steps: int, iteration: int) -> None:
         episodes = row.get("episode/count", 0)
+        settled = self.settled(iteration)
         for name, (test, episodic) in MILESTONES.items():
-            if name in self.reached or (episodic and episodes < self.min_episodes):
+            if name in self.reached or (episodic and (episodes < self.min_episodes
+                                                      or not settled)):
                 continue
             if test(row):
                 self.reached.update({name: wall, f"{name}:env_steps": env_steps,
