@@ -58,6 +58,9 @@ def main(argv: list[str] | None = None) -> int:
                         "straight staircase of boxes (--step-height)")
     parser.add_argument("--step-height", type=float, default=0.2,
                         help="riser height of --scene stairs, m (8 risers, 0.3 m treads)")
+    parser.add_argument("--stage", type=int, default=None,
+                        help="a loco-manipulation task's curriculum stage to evaluate at "
+                        "(0: the easiest; default: the last, the full randomisation range)")
     parser.add_argument("overrides", nargs="*", metavar="env.KEY=VALUE",
                         help="change the MJX env (after the policy file's terrain and physics)")
     args = parser.parse_args(argv)
@@ -116,6 +119,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"note: policy was trained on {policy.meta['env']}, evaluating on {name}")
     if getattr(task.env_class, "evaluation", "commands") == "episodes":
         return _episodes(args, task, task_config, policy, path, name)
+    if args.stage is not None:
+        print(f"error: --stage is for the loco-manipulation tasks; {name} has no stages",
+              file=sys.stderr)
+        return 2
     if args.backend == "mujoco":
         from jaxloco.evaluation.sim2sim import evaluate_native, native_model
         from jaxloco.robots import get_robot
@@ -213,8 +220,9 @@ def _check_robot(policy, robot, path, name) -> bool:
 
 
 def _episodes(args, task, task_config, policy, path, name) -> int:
-    """A loco-manipulation task: episode outcomes (success, drops, falls, phases) at the
-    curriculum's last stage, in MJX (or native MuJoCo with --backend mujoco)."""
+    """A loco-manipulation task: episode outcomes (success, drops, falls, phases) at a
+    curriculum stage (--stage, default the last), in MJX (or native MuJoCo with --backend
+    mujoco)."""
     import dataclasses
 
     import jax
@@ -235,6 +243,12 @@ def _episodes(args, task, task_config, policy, path, name) -> int:
     if env is None or not _check_policy(policy, env, path, name):
         return 2
     config = env.config
+    try:
+        stage = env.checked_stage(args.stage)
+    except ValueError as err:
+        print(f"error: --stage: {err}", file=sys.stderr)
+        return 2
+    last = config.stages.num_stages - 1
     if args.backend == "mujoco":
         from jaxloco.evaluation.native_episodes import evaluate_native_episodes
 
@@ -243,15 +257,17 @@ def _episodes(args, task, task_config, policy, path, name) -> int:
               f"task's objects), {episodes} episodes of up to {config.episode_length_s:.0f} s")
         report, scene = evaluate_native_episodes(
             policy, env, episodes, seed=args.seed,
-            record=args.video_episodes if args.video else 0)
+            record=args.video_episodes if args.video else 0, stage=stage)
         device = "cpu (native MuJoCo)"
     else:
         gpu = jax.default_backend() == "gpu"
         episodes = args.episodes or (4096 if gpu else 4)
         print(f"evaluating {path} on {name}: {episodes} episodes of up to "
-              f"{config.episode_length_s:.0f} s at the last stage on {jax.default_backend()}")
+              f"{config.episode_length_s:.0f} s at stage {stage} of 0..{last} on "
+              f"{jax.default_backend()}")
         report = man.evaluate_episodes(env, policy, episodes, seed=args.seed,
-                                       record=args.video_episodes if args.video else 0)
+                                       record=args.video_episodes if args.video else 0,
+                                       stage=stage)
         scene = lambda: _scene(env)  # noqa: E731
         device = jax.devices()[0].device_kind
     qpos, mocap = report.pop("qpos", None), report.pop("mocap", None)

@@ -187,7 +187,7 @@ def test_native_episodes_run_the_tasks_rules(tmp_path):
     from jaxloco.evaluation.native_episodes import evaluate_native_episodes
 
     from jaxloco.evaluation.native_episodes import (_Indexing, _object_rows, _task_model_rows,
-                                                    _write_rows, last_stage_draw,
+                                                    _write_rows, stage_draw,
                                                     native_task_model)
 
     task = get_task("g1_open_door")
@@ -197,7 +197,7 @@ def test_native_episodes_run_the_tasks_rules(tmp_path):
     model = native_task_model(env)
     rows = _object_rows(env, _Indexing(env, model))
     # the evaluator's own jitted draw (run op by op, this reset took 90 s on the 2-core CPU)
-    info = last_stage_draw(env)[1](jax.random.PRNGKey(0)).info["task"]
+    info = stage_draw(env)[1](jax.random.PRNGKey(0)).info["task"]
     values = _task_model_rows(env, rows)
     for latched, lo, hi in ((False, 1.2, 2.0), (True, -0.01, 0.02)):
         _write_rows(model, rows, values(info.replace(latched=jnp.bool_(latched))))

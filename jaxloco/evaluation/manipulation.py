@@ -34,10 +34,7 @@ def evaluate_episodes(env: Any, policy: NumpyPolicy, episodes: int, seed: int = 
     last). record: keep the qpos (and fixture poses) of the first ``record`` episodes."""
     act = jax_policy(policy)
     steps = steps or env.episode_steps
-    last = env.config.stages.num_stages - 1
-    stage = last if stage is None else stage
-    if not 0 <= stage <= last:
-        raise ValueError(f"stage {stage} is outside 0..{last}")
+    stage = env.checked_stage(stage)
     n = episodes
     recorded = jnp.arange(min(record, n))
 

@@ -149,17 +149,17 @@ def _write_rows(model: mujoco.MjModel, rows: dict, values: dict) -> None:
         getattr(model, field)[r["native"]] = np.asarray(values[field])
 
 
-def last_stage_draw(env):
-    """(the last curriculum stage, a jitted draw of a fresh episode at it from a key): the
-    layouts the native episodes start from."""
-    stage = env.config.stages.num_stages - 1
+def stage_draw(env, stage: int | None = None):
+    """(the curriculum stage, default the last, a jitted draw of a fresh episode at it from a
+    key): the layouts the native episodes start from."""
+    stage = env.checked_stage(stage)
     return stage, jax.jit(lambda key: env.reset_at_stage(key, stage))
 
 
 def evaluate_native_episodes(policy: NumpyPolicy, env, episodes: int, seed: int = 0,
-                             record: int = 0) -> tuple[dict, object]:
-    """Run ``episodes`` episodes of ``env``'s task in native MuJoCo at the last curriculum
-    stage (no observation noise, no randomisation of the robot). Returns (the report of
+                             record: int = 0, stage: int | None = None) -> tuple[dict, object]:
+    """Run ``episodes`` episodes of ``env``'s task in native MuJoCo at curriculum ``stage``
+    (default the last; no observation noise, no randomisation of the robot). Returns (the report of
     ``evaluation.manipulation.summarize``, a function giving the scene for a video)."""
     from jaxloco.evaluation import manipulation as man
 
@@ -169,7 +169,7 @@ def evaluate_native_episodes(policy: NumpyPolicy, env, episodes: int, seed: int 
     index = _Indexing(env, model)
     rows = _object_rows(env, index)
     task_rows = _task_model_rows(env, rows)
-    stage, draw = last_stage_draw(env)
+    stage, draw = stage_draw(env, stage)
     no_offset = types.SimpleNamespace(rand=types.SimpleNamespace(joint_offset=0.0))
     torso = (policy.meta.get("termination") or {}).get("torso_contact", False)
 

@@ -179,6 +179,15 @@ class ManipulationTask(RobotEnv):
                 "stage": jax.random.randint(k_stage, (), 0, top + 1).astype(jnp.int32),
                 "success_rate": jnp.zeros(())}
 
+    def checked_stage(self, stage: int | None = None) -> int:
+        """``stage`` (default: the last, the full randomisation range), or a ValueError when
+        it is not one of this task's stages."""
+        last = self.config.stages.num_stages - 1
+        stage = last if stage is None else stage
+        if not 0 <= stage <= last:
+            raise ValueError(f"stage {stage} is outside this task's stages 0..{last}")
+        return stage
+
     def reset_at_stage(self, rng: jax.Array, stage: int) -> State:
         """A fresh episode at curriculum ``stage`` (evaluation: the last one is the full
         randomisation range)."""
