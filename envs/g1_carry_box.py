@@ -35,11 +35,18 @@ def g1_manipulation(config_class, rewards, episode_length_s: float):
                                           push_velocity=(0.2, 0.5)))
 
 
+# PPO for the G1 manipulation tasks: a third of the locomotion tasks' entropy bonus. With
+# 0.01, the first g1_carry_box run's (and the hierarchical g1_push_cart run's) action std rose
+# from 1.0 to 1.5 (2.1) over training, 0.75 rad of noise on every joint target, while it fell
+# to 0.7 on g1_rough. Isaac Lab's Franka lift uses 0.006, its Allegro in-hand cube 0.002.
+MANIPULATION_PPO = {"num_envs": 8192, "num_iterations": 6000, "entropy_coef": 0.003}
+
+
 def default_config() -> CarryConfig:
     return g1_manipulation(CarryConfig, carry_rewards, 30.0)
 
 
 TASK = register(TaskSpec(
     name="g1_carry_box", env_class=CarryTask, config=default_config,
-    ppo={"num_envs": 8192, "num_iterations": 6000},
+    ppo=MANIPULATION_PPO,
     description="Unitree G1 carries a box from a table to a target (phases, stage curriculum)"))

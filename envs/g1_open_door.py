@@ -11,7 +11,7 @@ velocity command.
 
 from __future__ import annotations
 
-from envs.g1_carry_box import g1_manipulation
+from envs.g1_carry_box import MANIPULATION_PPO, g1_manipulation
 from jaxloco.tasks import TaskSpec, register
 from jaxloco.tasks.door import DoorConfig, DoorTask, door_rewards
 
@@ -21,5 +21,5 @@ def default_config() -> DoorConfig:
 
 TASK = register(TaskSpec(
     name="g1_open_door", env_class=DoorTask, config=default_config,
-    ppo={"num_envs": 8192, "num_iterations": 6000},
+    ppo=MANIPULATION_PPO,
     description="Unitree G1 unlatches a door, pushes it open and walks through (phases)"))

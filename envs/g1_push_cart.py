@@ -11,7 +11,7 @@ randomisation as on g1_carry_box. Whole-body policy by default; ``env.hierarchy.
 
 from __future__ import annotations
 
-from envs.g1_carry_box import g1_manipulation
+from envs.g1_carry_box import MANIPULATION_PPO, g1_manipulation
 from jaxloco.tasks import TaskSpec, register
 from jaxloco.tasks.push import PushConfig, PushTask, push_rewards
 
@@ -21,5 +21,5 @@ def default_config() -> PushConfig:
 
 TASK = register(TaskSpec(
     name="g1_push_cart", env_class=PushTask, config=default_config,
-    ppo={"num_envs": 8192, "num_iterations": 6000},
+    ppo=MANIPULATION_PPO,
     description="Unitree G1 pushes a cart to a goal and parks it (phases, stage curriculum)"))

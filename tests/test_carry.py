@@ -162,6 +162,18 @@ def test_reset_layout_and_object_observation(carry_env, carry_rollout):
         d = np.linalg.norm(np.asarray(info.target[i, :2]) - box[:2])
         assert 1.0 - 1e-4 <= d <= 1.4 + 1e-4
         assert np.linalg.norm(np.asarray(info.target[i, :2]) - base[:2]) > 0.5
+        # the target table faces the box: the box is to rest 0.1 m before its centre (5 cm
+        # in from its near edge), as on the pick table, and its fixture stands there
+        toward = (np.asarray(info.target[i, :2]) - box[:2]) / d
+        target_yaw = float(info.target_yaw[i])
+        np.testing.assert_allclose([math.cos(target_yaw), math.sin(target_yaw)], toward,
+                                   atol=1e-5)
+        np.testing.assert_allclose(np.asarray(info.target_table[i]) - info.target[i, :2],
+                                   0.1 * toward, atol=1e-5)
+        mocap = np.asarray(s.pipeline_state.mocap_pos[i, :, :2])
+        np.testing.assert_allclose(mocap[carry_env._table_mocap], info.table[i, :2], atol=1e-5)
+        np.testing.assert_allclose(mocap[carry_env._target_mocap], info.target_table[i],
+                                   atol=1e-5)
     assert s.obs["state"].shape == (N, 118) and s.obs["privileged_state"].shape == (N, 130)
 
 
@@ -212,7 +224,7 @@ def test_phase_goals_success_and_drop_on_hand_made_states(carry_env, carry_rollo
     # 0.15 m up: the lowest corner is what counts)
     floor = info.replace(target=jnp.asarray([target[0], target[1], 0.1]), target_top=jnp.float32(0))
     on_patch = np.array([target[0], target[1], 0.1]) + np.asarray(
-        [0.2 * math.cos(float(info.table_yaw)), 0.2 * math.sin(float(info.table_yaw)), 0.0])
+        [0.2 * math.cos(float(info.target_yaw)), 0.2 * math.sin(float(info.target_yaw)), 0.0])
     q7, _ = hand_made(carry_env, s, box_pos=on_patch, box_lin_vel=np.zeros(3))
     assert not bool(carry_env._dropped(q7, floor)) and not bool(carry_env._placed(q7, floor))
     side = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])  # 90 degrees about x

@@ -114,6 +114,10 @@ def carry_rewards(locomotion: dict[str, Term] | None = None) -> dict[str, Term]:
         "lift": Term("object_lift_clipped", 2.0, {"lift_height": 0.1}, phases=(l, c)),
         "carry": Term("point_to_target_exp", 2.0, {"std": 2.0},
                       inputs={"point": "object_xy", "target": "target_xy"}, phases=(c, p)),
+        # the box's speed towards the target: a 1.2 m carry is worth as much at its start
+        # as at its end (the exp term above alone barely changes over the first metre)
+        "carry_progress": Term("object_progress_clipped", 2.0, {"max_speed": 0.5},
+                               phases=(c,)),
         "place": Term("point_to_target_exp", 3.0, {"std": 0.5},
                       inputs={"point": "object_pos", "target": "target_pos"}, phases=(p,)),
         "object_speed": Term("object_speed_l2", -0.1, phases=(l, c, p)),
@@ -144,7 +148,9 @@ class CarryInfo:
     table: jax.Array          # [3] pick table top centre, world
     target: jax.Array         # [3] where the box centre rests when placed, world
     target_top: jax.Array     # [] height of the target's surface, m
-    table_yaw: jax.Array      # [] both tables' yaw (the robot's at reset), rad
+    table_yaw: jax.Array      # [] the pick table's yaw (the robot's at reset), rad
+    target_table: jax.Array   # [2] the target table's (or floor patch's) centre, world xy
+    target_yaw: jax.Array     # [] its yaw: its near edge faces the box's start, rad
     box_mass: jax.Array       # []
     box_friction: jax.Array   # []
     succeeded: jax.Array      # [] bool, latched
@@ -200,18 +206,25 @@ class CarryTask(ManipulationTask):
                   + self._draw(keys[1], lay.box_lateral, d) * left)
         top = self._draw(keys[2], lay.table_height, d)
         # The box lies 5 cm in from the table's near edge.
-        table_xy = box_xy + (lay.table_half_xy[0] - lay.box_half_size[0] - 0.05) * heading
+        inset = lay.table_half_xy[0] - lay.box_half_size[0] - 0.05
+        table_xy = box_xy + inset * heading
         bearing = self._draw(keys[3], lay.target_bearing, d) * jnp.where(
             jax.random.bernoulli(keys[4]), 1.0, -1.0)
         direction = jmath.rotate_z(jnp.concatenate([heading, jnp.zeros(1)]), bearing)[:2]
         target_xy = box_xy + self._draw(keys[5], lay.target_distance, d) * direction
+        # The target table faces the way the box comes from, and the box is to rest 5 cm in
+        # from its near edge, as it lay on the pick table: putting it down asks no longer a
+        # reach than picking it up.
+        target_yaw = yaw + bearing
+        target_table = target_xy + inset * direction
         floor_share = curriculum.lerp_range(lay.target_floor_share.easy,
                                             lay.target_floor_share.full, d)[1]
         on_floor = jax.random.uniform(keys[6]) < floor_share
         # A target table that would stand within 0.3 m of the robot's start moves 1.5 m
         # further out (a floor target can be walked on).
-        covers = self._in_footprint(base_xy, target_xy, yaw, 0.3)
-        target_xy = jnp.where(covers & ~on_floor, target_xy + 1.5 * direction, target_xy)
+        covers = self._in_footprint(base_xy, target_table, target_yaw, 0.3) & ~on_floor
+        target_xy = jnp.where(covers, target_xy + 1.5 * direction, target_xy)
+        target_table = jnp.where(covers, target_table + 1.5 * direction, target_table)
         target_top = jnp.where(on_floor, 0.0, self._draw(keys[7], lay.table_height, d))
         half_z = lay.box_half_size[2]
         qpos = data.qpos
@@ -221,13 +234,14 @@ class CarryTask(ManipulationTask):
         qpos = qpos.at[a + 3:a + 7].set(quat)
         mocap_pos = data.mocap_pos.at[self._table_mocap].set(obj.fixture_mocap_pos(table_xy, top))
         mocap_pos = mocap_pos.at[self._target_mocap].set(
-            obj.fixture_mocap_pos(target_xy, target_top))
+            obj.fixture_mocap_pos(target_table, target_top))
         mocap_quat = data.mocap_quat.at[self._table_mocap].set(quat).at[self._target_mocap].set(
-            quat)
+            jmath.yaw_quat(target_yaw))
         scene = {
             "table": jnp.concatenate([table_xy, top[None]]),
             "target": jnp.concatenate([target_xy, (target_top + half_z)[None]]),
             "target_top": target_top, "box_start_z": top + half_z, "table_yaw": yaw,
+            "target_table": target_table, "target_yaw": target_yaw,
             "box_mass": self._draw(keys[8], lay.box_mass, d),
             "box_friction": self._draw(keys[9], lay.box_friction, d),
         }
@@ -283,16 +297,16 @@ class CarryTask(ManipulationTask):
         but not yet placed is not dropped; a table target has no patch on the floor)."""
         on_floor = self._box_bottom(q) < self.config.phase.drop_height
         on_patch = (info.target_top <= 0.0) & self._in_footprint(
-            q["box_pos"], info.target, info.table_yaw, 0.0)
+            q["box_pos"], info.target_table, info.target_yaw, 0.0)
         return on_floor & ~on_patch & ~self._placed(q, info)
 
     def _in_table(self, q: dict[str, jax.Array], info: CarryInfo) -> jax.Array:
         """The base inside a table's footprint (grown by the margin); a floor target is
         walkable."""
         margin = self.config.phase.table_margin
-        inside = lambda center: self._in_footprint(q["base_pos"], center, info.table_yaw,
-                                                   margin)  # noqa: E731
-        return inside(info.table) | ((info.target_top > 0.0) & inside(info.target))
+        pick = self._in_footprint(q["base_pos"], info.table, info.table_yaw, margin)
+        target = self._in_footprint(q["base_pos"], info.target_table, info.target_yaw, margin)
+        return pick | ((info.target_top > 0.0) & target)
 
     # ----------------------------------------------------------------- reset and step
 
@@ -304,6 +318,7 @@ class CarryTask(ManipulationTask):
             stage=cur["stage"], success_rate=cur["success_rate"],
             box_start_z=scene["box_start_z"], table=scene["table"], target=scene["target"],
             target_top=scene["target_top"], table_yaw=scene["table_yaw"],
+            target_table=scene["target_table"], target_yaw=scene["target_yaw"],
             box_mass=scene["box_mass"],
             box_friction=scene["box_friction"], succeeded=jnp.zeros((), bool),
             dropped=jnp.zeros((), bool), success_time=-jnp.ones(()))
