@@ -53,9 +53,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--backend", choices=("mjx", "mujoco"), default="mjx",
                         help="mujoco: sim-to-sim in native CPU MuJoCo with the robot's stock model "
                         "and the numpy runner (no JAX in the loop)")
-    parser.add_argument("--scene", choices=("task", "stairs"), default="task",
-                        help="with --backend mujoco: the task's own ground (default), or a "
-                        "straight staircase of boxes (--step-height)")
+    parser.add_argument("--scene", choices=("task", "stairs", "boxes"), default="task",
+                        help="with --backend mujoco: the task's own ground (default), a "
+                        "straight staircase of boxes (--step-height), or on a rough task "
+                        "the terrain's stairs and boxes tiles of --levels built from box geoms "
+                        "on flat ground (no height field)")
     parser.add_argument("--step-height", type=float, default=0.2,
                         help="riser height of --scene stairs, m (8 risers, 0.3 m treads)")
     parser.add_argument("--stage", type=int, default=None,
@@ -69,8 +71,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"override {bad[0]!r}: only env.KEY=VALUE overrides apply to an evaluation")
     if args.overrides and args.backend == "mujoco":
         parser.error("env overrides change the MJX env; --backend mujoco runs the stock model")
-    if args.scene == "stairs" and args.backend != "mujoco":
-        parser.error("--scene stairs needs --backend mujoco")
+    if args.scene != "task" and args.backend != "mujoco":
+        parser.error(f"--scene {args.scene} needs --backend mujoco")
     if not 0.0 < args.step_height <= 0.5:
         parser.error(f"--step-height {args.step_height} is outside (0, 0.5] m")
     if args.episodes is not None and args.episodes < 1:
@@ -137,22 +139,40 @@ def main(argv: list[str] | None = None) -> int:
         if args.scene == "stairs":
             return _stairs(args, policy, path, name, per, seconds)
         terrain = T.of_config(task_config)
-        ground = "its terrain grid" if terrain is not None else "a floor"
-        print(f"sim-to-sim: {path} in native MuJoCo (stock {policy.meta['robot']} model on "
-              f"{ground}), {len(commands)} commands x {per} episodes of {seconds:.0f} s")
+        types, model, ground = args.terrain_types, None, "a floor"
+        if terrain is not None:
+            ground = "its terrain grid"
         try:
+            if args.scene == "boxes":
+                if terrain is None:
+                    raise ev.TileSelectionError(f"--scene boxes builds terrain tiles; {name} "
+                                                "is flat")
+                types = types or list(T.BOX_TYPES)
+                if set(types) - set(T.BOX_TYPES):
+                    raise ev.TileSelectionError(f"--scene boxes builds only "
+                                                f"{', '.join(T.BOX_TYPES)} tiles")
+                columns = ev.terrain_columns(terrain, types)
+                ev.tile_placement(1, terrain.config.num_levels, terrain.config.num_cols,
+                                  args.levels, columns)  # refuses levels outside the grid
+                tiles = [(int(i), int(j)) for i in (args.levels or range(
+                    terrain.config.num_levels)) for j in columns]
+                model = native_model(policy.meta["robot"], terrain, box_tiles=tiles)
+                ground = f"{len(tiles)} tiles of its terrain built from boxes"
+            print(f"sim-to-sim: {path} in native MuJoCo (stock {policy.meta['robot']} model on "
+                  f"{ground}), {len(commands)} commands x {per} episodes of {seconds:.0f} s")
             report = evaluate_native(policy, commands, per, episode_s=seconds, seed=args.seed,
                                      record=args.video_episodes if args.video else 0,
-                                     terrain=terrain, levels=args.levels,
-                                     terrain_types=args.terrain_types,
-                                     pos_xy=task_config.reset.pos_xy)
+                                     terrain=terrain, levels=args.levels, terrain_types=types,
+                                     pos_xy=task_config.reset.pos_xy, model=model)
         except ev.TileSelectionError as err:
             print(f"error: {err} ({name}: --levels / --terrain-types)", file=sys.stderr)
             return 2
         return _finish(report, commands, args, policy.meta["ctrl_dt"], path, name, "mujoco",
                        {"episode_s": seconds, "noise": False, "levels": args.levels,
-                        "terrain_types": args.terrain_types, "device": "cpu (native MuJoCo)"},
-                       lambda: native_model(policy.meta["robot"], terrain))
+                        "terrain_types": types, "scene": args.scene,
+                        "device": "cpu (native MuJoCo)"},
+                       lambda: model if model is not None
+                       else native_model(policy.meta["robot"], terrain))
     env_config = ev.eval_env_config(task_config, noise=args.noise)
     if args.seconds:
         env_config = dataclasses.replace(env_config, episode_length_s=args.seconds)

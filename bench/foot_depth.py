@@ -7,9 +7,15 @@ out. On the CPU, no JAX in the loop.
         --terrain-types pyramid_stairs boxes --episodes 4 --variants stock colliders
 
 A centre under the surface (a negative height) is a sphere inside the terrain: native MuJoCo
-let it in. Per variant (bench/sim2sim_gap.py's scenes) and episode: control steps run (to
-a fall or the end), the lowest centre height and the share of steps with some centre under
-the surface. Only spherical foot shapes are read (the G1's; the H1's feet are capsules). A
+let it in, or (beside a vertical riser of --boxes, whose top is above the centre) a sphere
+pressed against the riser: there the reading is the riser's height, not a depth. So each
+episode also reports the deepest penetration among the foot contacts MuJoCo found
+(``deepest_contact_m``, the most negative contact distance; a contact it missed is not in
+it). --boxes runs on the same tiles built from box geoms (eval.py --scene boxes).
+
+Per variant (bench/sim2sim_gap.py's scenes) and episode: control steps run (to a fall or the
+end), the lowest centre height, the share of steps with some centre under the surface and
+the deepest contact. Only spherical foot shapes are read (the G1's; the H1's feet are capsules). A
 fall ends an episode by base height and tilt (not torso contact, which the "colliders" scene
 cannot see) or a non-finite state. The starts are drawn here (within the task's reset
 spread of the tile centre, random yaw), not eval.py's.
@@ -31,7 +37,7 @@ def episode_depths(sim, start, yaw: float, command, steps: int, spheres) -> dict
     import numpy as np
 
     sim.reset(start, yaw=yaw)
-    lowest, under, run = np.inf, 0, 0
+    lowest, under, run, deepest = np.inf, 0, 0, 0.0
     for _ in range(steps):
         sim.step(command)
         d = sim.data
@@ -41,9 +47,15 @@ def episode_depths(sim, start, yaw: float, command, steps: int, spheres) -> dict
         height = pos[:, 2] - sim.ground(pos[:, :2])
         lowest, run = min(lowest, float(height.min())), run + 1
         under += int(height.min() < 0)
+        # the engine's own view: the deepest penetration among the contacts it found
+        c = d.contact[:d.ncon]
+        feet = np.isin(c.geom1, spheres) | np.isin(c.geom2, spheres)
+        if feet.any():
+            deepest = min(deepest, float(c.dist[feet].min()))
         if sim.fell(sim.ground(d.qpos[None, :2])[0], torso=False):
             break
-    return {"steps": run, "lowest_centre_m": lowest, "share_under": under / max(run, 1)}
+    return {"steps": run, "lowest_centre_m": lowest, "share_under": under / max(run, 1),
+            "deepest_contact_m": deepest}
 
 
 def main() -> int:
@@ -57,6 +69,9 @@ def main() -> int:
     parser.add_argument("--speed", type=float, default=1.0, help="forward command, m/s")
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--boxes", action="store_true",
+                        help="the tiles of --levels and --terrain-types built from boxes "
+                        "(eval.py --scene boxes) instead of the height field")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
 
@@ -78,14 +93,18 @@ def main() -> int:
     if terrain is None:
         raise SystemExit(f"error: --policy {args.policy} was trained on a flat task")
     cfg = terrain.config
+    types = args.terrain_types or (list(T.BOX_TYPES) if args.boxes else None)
+    chosen = terrain_columns(terrain, types)
     levels, cols = tile_placement(args.episodes, cfg.num_levels, cfg.num_cols, args.levels,
-                                  terrain_columns(terrain, args.terrain_types))
+                                  chosen)
+    # the tiles built from boxes: every chosen level's tiles of the chosen types
+    box_tiles = [(int(i), int(j)) for i in args.levels for j in chosen] if args.boxes else None
     feet = get_robot(policy.meta["robot"]).foot_bodies
     steps = int(round(args.seconds / policy.meta["ctrl_dt"]))
     command = np.array([args.speed, 0.0, 0.0])
     rows = []
     for variant in args.variants:
-        model = scene(policy, variant, terrain=terrain)
+        model = scene(policy, variant, terrain=terrain, box_tiles=box_tiles)
         bodies = [model.body(b).id for b in feet]
         spheres = [g for g in range(model.ngeom) if model.geom_bodyid[g] in bodies
                    and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE
@@ -105,6 +124,7 @@ def main() -> int:
     write_json(args.out, {"policy": str(args.policy), "levels": args.levels,
                           "terrain_types": args.terrain_types, "episodes": args.episodes,
                           "variants": args.variants, "speed": args.speed,
+                          "ground": "boxes" if args.boxes else "height field",
                           "seconds": args.seconds, "seed": args.seed,
                           "device": "cpu (native MuJoCo)", "rows": rows})
     return 0

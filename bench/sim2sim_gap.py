@@ -113,10 +113,11 @@ def policy_config(policy):
     return trained_config(get_task(policy.meta["env"]), policy.meta, policy.meta["env"])
 
 
-def scene(policy, variant: str, train_overrides: tuple[str, ...] = (), terrain=None):
-    """The stock scene (on ``terrain``'s height field, if given) with ``variant``'s settings
-    taken from the policy's training model (its file's physics, then ``train_overrides``,
-    e.g. for a file without them)."""
+def scene(policy, variant: str, train_overrides: tuple[str, ...] = (), terrain=None,
+          box_tiles=None):
+    """The stock scene (on ``terrain``'s height field, if given, or its ``box_tiles`` built
+    from boxes: ``native_model``) with ``variant``'s settings taken from the policy's training
+    model (its file's physics, then ``train_overrides``, e.g. for a file without them)."""
     from jaxloco.evaluation.sim2sim import collide_only, native_model, stock_spec
     from jaxloco.robots import get_robot
 
@@ -126,8 +127,8 @@ def scene(policy, variant: str, train_overrides: tuple[str, ...] = (), terrain=N
         physics = training_config(policy.meta["env"], recorded_physics(policy),
                                   tuple(train_overrides)).physics
         collide_only(spec, get_robot(policy.meta["robot"]), tuple(physics.colliders))
-    return with_training(native_model(policy.meta["robot"], terrain, spec), policy, parts,
-                         train_overrides)
+    return with_training(native_model(policy.meta["robot"], terrain, spec, box_tiles), policy,
+                         parts, train_overrides)
 
 
 def with_training(model, policy, parts: tuple[str, ...], train_overrides: tuple[str, ...] = ()):

@@ -446,6 +446,13 @@ def test_run_dir_is_refused_before_the_env_is_built(tmp_path, monkeypatch):
     (["env.randomization.massive=1"], "unknown config field 'env.randomization.massive'"),
     (["env.physics.colliders=elbows"], "robot h1 has no collider sets ['elbows']"),
     (["env.ctrl_dt=0.01"], "trained at a control period of 0.02 s, h1_flat steps at 0.01 s"),
+    (["--scene", "boxes"], "--scene boxes needs --backend mujoco"),
+    (["--backend", "mujoco", "--scene", "boxes"], "--scene boxes builds terrain tiles; h1_flat"),
+    (["--stage", "0"], "--stage is for the loco-manipulation tasks; h1_flat has no stages"),
+    (["--policy", str(REPO / "policies" / "h1_rough.npz"), "--backend", "mujoco", "--scene",
+      "boxes", "--terrain-types", "wave"], "--scene boxes builds only pyramid_stairs"),
+    (["--policy", str(REPO / "policies" / "h1_rough.npz"), "--backend", "mujoco", "--scene",
+      "boxes", "--levels", "10"], "terrain levels [10] outside 0..9"),
 ])
 def test_eval_refuses_bad_input_in_one_line(args, expected, capsys):
     """eval.py: a bad episode count or length, a native run of one robot's policy on another

@@ -193,6 +193,41 @@ def test_stairs_scene_is_real_boxes(policy_file):
         assert (row["success_rate"], row["fall_rate"]) == (success, 0.0), (y, z)
 
 
+def test_terrain_tiles_of_boxes_in_the_native_evaluation():
+    """--scene boxes: a level-9 stairs tile of h1_rough's terrain built from boxes, no height
+    field; the height rays read its treads, and an episode runs on it and is reported under
+    its type and level."""
+    from pathlib import Path
+
+    from jaxloco.deployment.numpy_policy import NumpyPolicy
+    from jaxloco.evaluation.sim2sim import native_model
+    from jaxloco.sim import terrain as T
+    from jaxloco.tasks import get_task
+
+    import envs  # noqa: F401
+
+    policy = NumpyPolicy.load(Path(__file__).resolve().parents[1] / "policies" / "h1_rough.npz")
+    terrain = T.of_config(get_task("h1_rough").config())
+    column = int(np.flatnonzero(terrain.types == T.TYPES.index("inverted_pyramid_stairs"))[0])
+    model = native_model("h1", terrain, box_tiles=[(9, column)])
+    assert model.nhfield == 0
+    sim = NativeRobot(policy, model)
+    sim.reset(terrain.origins[9, column, :2])
+    # the tile's centre (its pit's floor), a point of its fourth ring, and a flat tile
+    n, b, hs = 80, 200, terrain.config.horizontal_scale
+    r, c = b + column * n + 40, b + 9 * n + 10
+    points = np.array([terrain.origins[9, column, :2], [terrain.x0 + c * hs, terrain.x0 + r * hs],
+                       terrain.origins[8, column, :2]])
+    want = [terrain.heights[b + column * n + 40, b + 9 * n + 40], terrain.heights[r, c], 0.0]
+    assert want[0] < want[1] < 0
+    np.testing.assert_allclose(sim.ground(points), want, atol=1e-6)
+    report = evaluate_native(policy, np.array([[0.5, 0, 0]], np.float32), 1, episode_s=0.1,
+                             terrain=terrain, levels=[9],
+                             terrain_types=["inverted_pyramid_stairs"], model=model)
+    assert report["per_level"][0]["level"] == 9 and report["per_level"][0]["episodes"] == 1
+    assert list(report["per_terrain_type"]) == ["inverted_pyramid_stairs"]
+
+
 def test_gap_bench_changes_one_setting_at_a_time():
     """bench/sim2sim_gap.py's scenes: each variant sets only its own settings of the stock
     scene to the training model's, and evaluate_native runs in the scene it is given."""

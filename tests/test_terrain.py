@@ -102,6 +102,45 @@ def test_height_at_matches_mujoco_ray(small):
     np.testing.assert_allclose(ours, hits, atol=2e-4)
 
 
+def test_tiles_of_boxes_rebuild_the_grid(small):
+    """tile_boxes: a ray down onto the boxes finds each vertex's height in the 0.1 m square
+    around it on the tiles built, 0 everywhere else; the tops tile the plane exactly once."""
+    cols = [j for j in range(SMALL.num_cols) if T.TYPES[small.types[j]] in T.BOX_TYPES]
+    assert len(cols) == 3
+    tiles = [(3, cols[0]), (3, cols[1]), (2, cols[2]), (3, cols[2])]  # two side by side
+    boxes = T.tile_boxes(small, tiles)
+    spec = mujoco.MjSpec()
+    for x, y, z, hx, hy, hz in boxes:
+        spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, pos=[x, y, z], size=[hx, hy, hz])
+    model = spec.compile()
+    d = mujoco.MjData(model)
+    mujoco.mj_forward(model, d)
+    hs, n, b = SMALL.horizontal_scale, 80, 20
+    rng = np.random.default_rng(1)
+    built = set(tiles)
+    geom = np.zeros(1, np.int32)
+    for _ in range(600):
+        r, c = rng.integers(1, small.heights.shape[0] - 1), rng.integers(1, small.heights.shape[1] - 1)
+        x, y = small.x0 + (c + rng.uniform(-0.45, 0.45)) * hs, small.x0 + (r + rng.uniform(
+            -0.45, 0.45)) * hs
+        tile = ((c - b) // n, (r - b) // n)
+        want = small.heights[r, c] if (c >= b and r >= b and tile in built) else 0.0
+        top = 10.0 - mujoco.mj_ray(model, d, np.array([x, y, 10.0]), np.array([0, 0, -1.0]),
+                                   None, 1, -1, geom)
+        assert top == pytest.approx(want, abs=1e-6), (r, c)
+    # the tops cover the height field's area once: no gaps, no overlaps
+    sx, sy = small.extent
+    assert np.sum(4 * boxes[:, 3] * boxes[:, 4]) == pytest.approx((2 * sx + hs) * (2 * sy + hs))
+    # one bottom for all, 1 m under the lowest top
+    bottoms, tops = boxes[:, 2] - boxes[:, 5], boxes[:, 2] + boxes[:, 5]
+    np.testing.assert_allclose(bottoms, tops.min() - 1.0, atol=1e-9)
+    slope = next(j for j in range(SMALL.num_cols) if T.TYPES[small.types[j]] == "pyramid_slope")
+    with pytest.raises(ValueError, match="is pyramid_slope: only pyramid_stairs"):
+        T.tile_boxes(small, [(0, slope)])
+    with pytest.raises(ValueError, match="outside 4 levels"):
+        T.tile_boxes(small, [(4, cols[0])])
+
+
 def test_preview_png(tmp_path, small):
     path = T.preview(small, str(tmp_path / "terrain.png"))
     assert (tmp_path / "terrain.png").stat().st_size > 10_000

@@ -23,6 +23,7 @@ from jaxloco.deployment.numpy_policy import NumpyPolicy
 from jaxloco.evaluation.report import summarize
 from jaxloco.evaluation.tiles import (TileSelectionError, column_types, terrain_columns,
                                       tile_placement)
+from jaxloco.sim import terrain as T
 from jaxloco.sim.terrain import Terrain, scan_offsets
 
 # Only the ground (group 0) is seen by the height rays: the stock models put their collision
@@ -50,21 +51,35 @@ def stock_spec(robot: str) -> mujoco.MjSpec:
 
 
 def native_model(robot: str, terrain: Terrain | None = None,
-                 spec: mujoco.MjSpec | None = None) -> mujoco.MjModel:
+                 spec: mujoco.MjSpec | None = None, box_tiles=None) -> mujoco.MjModel:
     """The robot's stock Menagerie scene, every collision shape active (or ``spec``, a stock
     scene edited beforehand, e.g. by ``collide_only``; the terrain is added to it in place);
     on ``terrain``'s height field (the one MJX trains on) in place of the floor plane, if
-    given."""
+    given. box_tiles: [(level, column)] of the terrain's stairs and boxes tiles to build from
+    box geoms instead (``terrain.tile_boxes``), on flat ground, with no height field."""
     spec = stock_spec(robot) if spec is None else spec
     if terrain is not None:
         for geom in [g for g in spec.geoms if g.type == mujoco.mjtGeom.mjGEOM_PLANE]:
             spec.delete(geom)
+    if terrain is not None and box_tiles is not None:
+        for k, (x, y, z, hx, hy, hz) in enumerate(T.tile_boxes(terrain, box_tiles)):
+            shade = 0.5 + 0.1 * ((k * 7) % 4) / 3
+            spec.worldbody.add_geom(name=f"terrain_box{k}", type=mujoco.mjtGeom.mjGEOM_BOX,
+                                    pos=[x, y, z], size=[hx, hy, hz],
+                                    rgba=[shade, shade + 0.05, shade, 1])
+    elif terrain is not None:
         data, size, pos = terrain.mujoco_hfield()
         spec.add_hfield(name="terrain", size=list(size), nrow=data.shape[0], ncol=data.shape[1],
                         userdata=np.asarray(data, np.float32).ravel().tolist())
         spec.worldbody.add_geom(name="terrain", type=mujoco.mjtGeom.mjGEOM_HFIELD,
                                 hfieldname="terrain", pos=list(pos), rgba=[0.55, 0.6, 0.55, 1])
     return spec.compile()
+
+
+def has_terrain(model: mujoco.MjModel) -> bool:
+    """Whether ``native_model`` built a terrain into ``model`` (a height field or boxes)."""
+    return model.nhfield > 0 or any(model.geom(i).name.startswith("terrain_box")
+                                    for i in range(model.ngeom))
 
 
 def collide_only(spec: mujoco.MjSpec, robot, sets: tuple[str, ...]) -> mujoco.MjSpec:
@@ -239,9 +254,9 @@ def evaluate_native(policy: NumpyPolicy, commands: np.ndarray, episodes_per_comm
     if terrain is None and (levels is not None or terrain_types is not None):
         raise TileSelectionError("terrain levels and types need a task with terrain; this one "
                                  "is flat")
-    if model is not None and terrain is not None and model.nhfield == 0:
-        raise ValueError("evaluate_native: the model has no height field for the terrain; build "
-                         "it with native_model(robot, terrain)")
+    if model is not None and terrain is not None and not has_terrain(model):
+        raise ValueError("evaluate_native: the model has no height field or tiles of boxes for "
+                         "the terrain; build it with native_model(robot, terrain)")
     sim = NativeRobot(policy, model if model is not None
                       else native_model(policy.meta["robot"], terrain))
     rng = np.random.default_rng(seed)

@@ -180,6 +180,88 @@ def height_at(heights, x0: float, spacing: float, xy):
     return jnp.where(v > u, upper, lower)
 
 
+BOX_TYPES = ("pyramid_stairs", "inverted_pyramid_stairs", "boxes")
+"""The sub-terrains whose tiles ``tile_boxes`` can build from boxes: piecewise-flat ones."""
+
+
+def _rectangles(cells: np.ndarray) -> list[tuple[int, int, int, int]]:
+    """Cover a [R, C] array with rectangles of equal values, greedily (each grows along the
+    columns, then down the rows while the whole run matches): [(r0, c0, r1, c1)], ends
+    exclusive."""
+    rows, cols = cells.shape
+    done = np.zeros(cells.shape, bool)
+    out = []
+    for r in range(rows):
+        for c in range(cols):
+            if done[r, c]:
+                continue
+            v = cells[r, c]
+            c1 = c + 1
+            while c1 < cols and not done[r, c1] and cells[r, c1] == v:
+                c1 += 1
+            r1 = r + 1
+            while r1 < rows and not done[r1, c:c1].any() and np.all(cells[r1, c:c1] == v):
+                r1 += 1
+            done[r:r1, c:c1] = True
+            out.append((r, c, r1, c1))
+    return out
+
+
+def tile_boxes(terrain: Terrain, tiles) -> np.ndarray:
+    """[B, 6] boxes (centre xyz, half sizes xyz) that build ``tiles`` ([(level, column)], of
+    ``BOX_TYPES`` only) of ``terrain`` exactly, and flat ground at 0 around them (in place of
+    every other tile and the border), with no height field.
+
+    Each vertex of the height grid becomes the top of the square cell around it, so a riser
+    stands where the height field's 0.1 m ramp has its middle: the same treads, with vertical
+    risers instead of MuJoCo's sloped triangles. Runs of equal height merge into one box; every
+    box reaches down to 1 m below the lowest top."""
+    cfg = terrain.config
+    hs, n, b = cfg.horizontal_scale, int(round(cfg.tile_size / cfg.horizontal_scale)), \
+        int(round(cfg.border / cfg.horizontal_scale))
+    tiles = sorted({(int(i), int(j)) for i, j in tiles})
+    for i, j in tiles:
+        if not (0 <= i < cfg.num_levels and 0 <= j < cfg.num_cols):
+            raise ValueError(f"tile ({i}, {j}) is outside {cfg.num_levels} levels x "
+                             f"{cfg.num_cols} columns")
+        if TYPES[terrain.types[j]] not in BOX_TYPES:
+            raise ValueError(f"column {j} is {TYPES[terrain.types[j]]}: only "
+                             f"{', '.join(BOX_TYPES)} tiles can be built from boxes")
+    bottom = min([0.0] + [float(terrain.heights[b + j * n: b + (j + 1) * n,
+                                                b + i * n: b + (i + 1) * n].min())
+                          for i, j in tiles]) - 1.0
+    boxes = []
+
+    def add(x0, y0, x1, y1, top):  # world extents of the top face
+        boxes.append([(x0 + x1) / 2, (y0 + y1) / 2, (top + bottom) / 2,
+                      (x1 - x0) / 2, (y1 - y0) / 2, (top - bottom) / 2])
+
+    # the tiles: vertex (r, c) of the grid sits at world (x0 + c hs, x0 + r hs)
+    for i, j in tiles:
+        r0, c0 = b + j * n, b + i * n
+        cells = terrain.heights[r0:r0 + n, c0:c0 + n]
+        for ra, ca, rb, cb in _rectangles(cells):
+            add(terrain.x0 + (c0 + ca - 0.5) * hs, terrain.x0 + (r0 + ra - 0.5) * hs,
+                terrain.x0 + (c0 + cb - 0.5) * hs, terrain.x0 + (r0 + rb - 0.5) * hs,
+                float(cells[ra, ca]))
+    # flat ground elsewhere: per strip of tile columns along x, the gaps between the tiles
+    # built; beyond the columns (and below them), a strip over the whole length
+    sx, sy = terrain.extent
+    lo_x, hi_x = terrain.x0 - 0.5 * hs, terrain.x0 + 2 * sx + 0.5 * hs
+    lo_y, hi_y = terrain.x0 - 0.5 * hs, terrain.x0 + 2 * sy + 0.5 * hs
+    edge = lambda k: terrain.x0 + (b + k * n - 0.5) * hs  # noqa: E731  (tile k's low side)
+    add(lo_x, lo_y, hi_x, edge(0), 0.0)
+    add(lo_x, edge(cfg.num_cols), hi_x, hi_y, 0.0)
+    for j in range(cfg.num_cols):
+        x = lo_x
+        for i in sorted(i for i, jj in tiles if jj == j):
+            if edge(i) > x:
+                add(x, edge(j), edge(i), edge(j + 1), 0.0)
+            x = edge(i + 1)
+        add(x, edge(j), hi_x, edge(j + 1), 0.0)
+    return np.asarray(boxes, np.float64)
+
+
 def scan_offsets(size: tuple[float, float] = (1.6, 1.0), resolution: float = 0.1) -> np.ndarray:
     """[P, 2] base-frame (x, y) offsets of the height-scan grid (17 x 11 for the defaults)."""
     nx = int(round(size[0] / resolution)) + 1
