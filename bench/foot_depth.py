@@ -11,7 +11,9 @@ let it in, or (beside a vertical riser of --boxes, whose top is above the centre
 pressed against the riser: there the reading is the riser's height, not a depth. So each
 episode also reports the deepest penetration among the foot contacts MuJoCo found
 (``deepest_contact_m``, the most negative contact distance; a contact it missed is not in
-it). --boxes runs on the same tiles built from box geoms (eval.py --scene boxes).
+it). --boxes runs on the same tiles built from box geoms (eval.py --scene boxes). --mjx reads
+the centres in MJX instead, against the height field's surface as MJX collides with it (no
+contact reading there; ``--variants`` and ``--boxes`` do not apply).
 
 Per variant (bench/sim2sim_gap.py's scenes) and episode: control steps run (to a fall or the
 end), the lowest centre height, the share of steps with some centre under the surface and
@@ -58,6 +60,53 @@ def episode_depths(sim, start, yaw: float, command, steps: int, spheres) -> dict
             "deepest_contact_m": deepest}
 
 
+def mjx_depths(policy, config, levels, terrain_types, episodes: int, speed: float,
+               seconds: float, seed: int) -> list[dict]:
+    """The same reading in MJX: the policy's training env (randomisation on, no observation
+    noise) runs ``episodes`` episodes vmapped, placed on tiles as eval.py places them; each
+    recorded qpos goes through the training model's kinematics, and every colliding foot
+    sphere's centre is read against ``terrain.height_at``, the surface MJX collides with."""
+    import dataclasses
+
+    import jax.numpy as jnp
+    import mujoco
+    import numpy as np
+
+    from jaxloco.evaluation import evaluate as ev
+    from jaxloco.sim import terrain as T
+    from jaxloco.tasks import get_task
+
+    env_config = dataclasses.replace(ev.eval_env_config(config), episode_length_s=seconds)
+    env = get_task(policy.meta["env"]).make(env_config)
+    commands = np.tile(np.array([[speed, 0.0, 0.0]], np.float32), (episodes, 1))
+    report = ev.evaluate(env, policy, commands, 1, seed=seed, record=episodes, levels=levels,
+                         terrain_types=terrain_types)
+    model, terrain = env.mj_model, env.terrain
+    feet = [model.body(b).id for b in env.robot.foot_bodies]
+    spheres = [g for g in range(model.ngeom) if model.geom_bodyid[g] in feet
+               and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE
+               and (model.geom_contype[g] or model.geom_conaffinity[g])]
+    cfg = terrain.config
+    lv, co = ev.tile_placement(episodes, cfg.num_levels, cfg.num_cols, levels,
+                               ev.terrain_columns(terrain, terrain_types))
+    data, rows = mujoco.MjData(model), []
+    for e, traj in enumerate(report["qpos"]):
+        heights = []
+        for q in np.asarray(traj):
+            data.qpos[:] = q
+            mujoco.mj_kinematics(model, data)
+            pos = data.geom_xpos[spheres]
+            ground = np.asarray(T.height_at(jnp.asarray(terrain.heights), terrain.x0,
+                                            cfg.horizontal_scale, jnp.asarray(pos[:, :2])))
+            heights.append((pos[:, 2] - ground).min())
+        heights = np.asarray(heights)
+        rows.append({"variant": "mjx", "terrain_type": str(T.TYPES[terrain.types[co[e]]]),
+                     "level": int(lv[e]), "steps": len(heights),
+                     "lowest_centre_m": float(heights.min()),
+                     "share_under": float(np.mean(heights < 0))})
+    return rows
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -72,6 +121,8 @@ def main() -> int:
     parser.add_argument("--boxes", action="store_true",
                         help="the tiles of --levels and --terrain-types built from boxes "
                         "(eval.py --scene boxes) instead of the height field")
+    parser.add_argument("--mjx", action="store_true",
+                        help="read the feet in MJX (the training env) instead of native MuJoCo")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
 
@@ -103,7 +154,12 @@ def main() -> int:
     steps = int(round(args.seconds / policy.meta["ctrl_dt"]))
     command = np.array([args.speed, 0.0, 0.0])
     rows = []
-    for variant in args.variants:
+    if args.mjx:
+        rows = mjx_depths(policy, config, args.levels, types, args.episodes, args.speed,
+                          args.seconds, args.seed)
+        for row in rows:
+            print(json.dumps(row), flush=True)
+    for variant in ([] if args.mjx else args.variants):
         model = scene(policy, variant, terrain=terrain, box_tiles=box_tiles)
         bodies = [model.body(b).id for b in feet]
         spheres = [g for g in range(model.ngeom) if model.geom_bodyid[g] in bodies
@@ -126,7 +182,8 @@ def main() -> int:
                           "variants": args.variants, "speed": args.speed,
                           "ground": "boxes" if args.boxes else "height field",
                           "seconds": args.seconds, "seed": args.seed,
-                          "device": "cpu (native MuJoCo)", "rows": rows})
+                          "device": "cpu (MJX)" if args.mjx else "cpu (native MuJoCo)",
+                          "rows": rows})
     return 0
 
 

@@ -120,7 +120,8 @@ def test_tiles_of_boxes_rebuild_the_grid(small):
     built = set(tiles)
     geom = np.zeros(1, np.int32)
     for _ in range(600):
-        r, c = rng.integers(1, small.heights.shape[0] - 1), rng.integers(1, small.heights.shape[1] - 1)
+        r = rng.integers(1, small.heights.shape[0] - 1)
+        c = rng.integers(1, small.heights.shape[1] - 1)
         x, y = small.x0 + (c + rng.uniform(-0.45, 0.45)) * hs, small.x0 + (r + rng.uniform(
             -0.45, 0.45)) * hs
         tile = ((c - b) // n, (r - b) // n)
