@@ -127,6 +127,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.backend == "mujoco":
         from jaxloco.evaluation.sim2sim import evaluate_native, native_model
+        from jaxloco.evaluation.tiles import box_tiles
         from jaxloco.robots import get_robot
         from jaxloco.sim import terrain as T
 
@@ -144,18 +145,7 @@ def main(argv: list[str] | None = None) -> int:
             ground = "its terrain grid"
         try:
             if args.scene == "boxes":
-                if terrain is None:
-                    raise ev.TileSelectionError(f"--scene boxes builds terrain tiles; {name} "
-                                                "is flat")
-                types = types or list(T.BOX_TYPES)
-                if set(types) - set(T.BOX_TYPES):
-                    raise ev.TileSelectionError(f"--scene boxes builds only "
-                                                f"{', '.join(T.BOX_TYPES)} tiles")
-                columns = ev.terrain_columns(terrain, types)
-                ev.tile_placement(1, terrain.config.num_levels, terrain.config.num_cols,
-                                  args.levels, columns)  # refuses levels outside the grid
-                tiles = [(int(i), int(j)) for i in (args.levels or range(
-                    terrain.config.num_levels)) for j in columns]
+                types, tiles = box_tiles(terrain, args.levels, args.terrain_types)
                 model = native_model(policy.meta["robot"], terrain, box_tiles=tiles)
                 ground = f"{len(tiles)} tiles of its terrain built from boxes"
             print(f"sim-to-sim: {path} in native MuJoCo (stock {policy.meta['robot']} model on "
@@ -165,7 +155,8 @@ def main(argv: list[str] | None = None) -> int:
                                      terrain=terrain, levels=args.levels, terrain_types=types,
                                      pos_xy=task_config.reset.pos_xy, model=model)
         except ev.TileSelectionError as err:
-            print(f"error: {err} ({name}: --levels / --terrain-types)", file=sys.stderr)
+            what = "--scene boxes, " if args.scene == "boxes" else ""
+            print(f"error: {err} ({name}: {what}--levels / --terrain-types)", file=sys.stderr)
             return 2
         return _finish(report, commands, args, policy.meta["ctrl_dt"], path, name, "mujoco",
                        {"episode_s": seconds, "noise": False, "levels": args.levels,
@@ -274,7 +265,8 @@ def _episodes(args, task, task_config, policy, path, name) -> int:
 
         episodes = args.episodes or 4
         print(f"sim-to-sim: {path} in native MuJoCo (stock {policy.meta['robot']} model and the "
-              f"task's objects), {episodes} episodes of up to {config.episode_length_s:.0f} s")
+              f"task's objects), {episodes} episodes of up to {config.episode_length_s:.0f} s "
+              f"at stage {stage} of 0..{last}")
         report, scene = evaluate_native_episodes(
             policy, env, episodes, seed=args.seed,
             record=args.video_episodes if args.video else 0, stage=stage)

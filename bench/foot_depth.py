@@ -34,6 +34,20 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from jaxloco.running.rundir import write_json  # noqa: E402  (after the path)
 
 
+def foot_spheres(model, foot_bodies) -> list[int]:
+    """The colliding sphere geoms of ``foot_bodies`` in ``model`` (an error if none)."""
+    import mujoco
+
+    bodies = [model.body(b).id for b in foot_bodies]
+    spheres = [g for g in range(model.ngeom) if model.geom_bodyid[g] in bodies
+               and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE
+               and (model.geom_contype[g] or model.geom_conaffinity[g])]
+    if not spheres:
+        raise SystemExit("error: the robot's feet have no colliding spheres to read (the "
+                         "H1's are capsules)")
+    return spheres
+
+
 def episode_depths(sim, start, yaw: float, command, steps: int, spheres) -> dict:
     """One native episode from ``start``: its control steps and foot-centre heights."""
     import numpy as np
@@ -49,9 +63,12 @@ def episode_depths(sim, start, yaw: float, command, steps: int, spheres) -> dict
         height = pos[:, 2] - sim.ground(pos[:, :2])
         lowest, run = min(lowest, float(height.min())), run + 1
         under += int(height.min() < 0)
-        # the engine's own view: the deepest penetration among the contacts it found
+        # the engine's own view: the deepest penetration among the foot-ground contacts it
+        # found (the ground is the world body's)
         c = d.contact[:d.ncon]
-        feet = np.isin(c.geom1, spheres) | np.isin(c.geom2, spheres)
+        world = sim.model.geom_bodyid
+        feet = ((np.isin(c.geom1, spheres) & (world[c.geom2] == 0))
+                | (np.isin(c.geom2, spheres) & (world[c.geom1] == 0)))
         if feet.any():
             deepest = min(deepest, float(c.dist[feet].min()))
         if sim.fell(sim.ground(d.qpos[None, :2])[0], torso=False):
@@ -82,10 +99,7 @@ def mjx_depths(policy, config, levels, terrain_types, episodes: int, speed: floa
     report = ev.evaluate(env, policy, commands, 1, seed=seed, record=episodes, levels=levels,
                          terrain_types=terrain_types)
     model, terrain = env.mj_model, env.terrain
-    feet = [model.body(b).id for b in env.robot.foot_bodies]
-    spheres = [g for g in range(model.ngeom) if model.geom_bodyid[g] in feet
-               and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE
-               and (model.geom_contype[g] or model.geom_conaffinity[g])]
+    spheres = foot_spheres(model, env.robot.foot_bodies)
     cfg = terrain.config
     lv, co = ev.tile_placement(episodes, cfg.num_levels, cfg.num_cols, levels,
                                ev.terrain_columns(terrain, terrain_types))
@@ -114,7 +128,8 @@ def main() -> int:
     parser.add_argument("--levels", type=int, nargs="+", default=[9])
     parser.add_argument("--terrain-types", nargs="+", default=None, metavar="TYPE")
     parser.add_argument("--episodes", type=int, default=4, help="per variant")
-    parser.add_argument("--variants", nargs="+", default=["stock", "colliders"])
+    parser.add_argument("--variants", nargs="+", default=None,
+                        help="native scenes (bench/sim2sim_gap.py's; default stock colliders)")
     parser.add_argument("--speed", type=float, default=1.0, help="forward command, m/s")
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--seed", type=int, default=0)
@@ -125,18 +140,21 @@ def main() -> int:
                         help="read the feet in MJX (the training env) instead of native MuJoCo")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
+    if args.mjx and (args.boxes or args.variants):
+        parser.error("--mjx reads the MJX training env: --boxes and --variants are native")
+    variants = [] if args.mjx else (args.variants or ["stock", "colliders"])
 
-    import mujoco
     import numpy as np
 
     from bench.sim2sim_gap import parts_of, policy_config, scene
     from jaxloco.deployment.numpy_policy import NumpyPolicy
     from jaxloco.evaluation.sim2sim import NativeRobot
-    from jaxloco.evaluation.tiles import column_types, terrain_columns, tile_placement
+    from jaxloco.evaluation.tiles import (TileSelectionError, box_tiles, column_types,
+                                          terrain_columns, tile_placement)
     from jaxloco.robots import get_robot
     from jaxloco.sim import terrain as T
 
-    for v in args.variants:
+    for v in variants:
         parts_of(v)
     policy = NumpyPolicy.load(args.policy)
     config = policy_config(policy)
@@ -144,12 +162,14 @@ def main() -> int:
     if terrain is None:
         raise SystemExit(f"error: --policy {args.policy} was trained on a flat task")
     cfg = terrain.config
-    types = args.terrain_types or (list(T.BOX_TYPES) if args.boxes else None)
-    chosen = terrain_columns(terrain, types)
-    levels, cols = tile_placement(args.episodes, cfg.num_levels, cfg.num_cols, args.levels,
-                                  chosen)
-    # the tiles built from boxes: every chosen level's tiles of the chosen types
-    box_tiles = [(int(i), int(j)) for i in args.levels for j in chosen] if args.boxes else None
+    types, built = args.terrain_types, None
+    try:
+        if args.boxes:  # every chosen level's tiles of the chosen types, built from boxes
+            types, built = box_tiles(terrain, args.levels, types)
+        levels, cols = tile_placement(args.episodes, cfg.num_levels, cfg.num_cols, args.levels,
+                                      terrain_columns(terrain, types))
+    except TileSelectionError as err:
+        raise SystemExit(f"error: {err} (--levels / --terrain-types)")
     feet = get_robot(policy.meta["robot"]).foot_bodies
     steps = int(round(args.seconds / policy.meta["ctrl_dt"]))
     command = np.array([args.speed, 0.0, 0.0])
@@ -159,14 +179,9 @@ def main() -> int:
                           args.seconds, args.seed)
         for row in rows:
             print(json.dumps(row), flush=True)
-    for variant in ([] if args.mjx else args.variants):
-        model = scene(policy, variant, terrain=terrain, box_tiles=box_tiles)
-        bodies = [model.body(b).id for b in feet]
-        spheres = [g for g in range(model.ngeom) if model.geom_bodyid[g] in bodies
-                   and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE
-                   and (model.geom_contype[g] or model.geom_conaffinity[g])]
-        if not spheres:
-            raise SystemExit(f"error: {policy.meta['robot']}'s feet have no spheres to read")
+    for variant in variants:
+        model = scene(policy, variant, terrain=terrain, box_tiles=built)
+        spheres = foot_spheres(model, feet)
         sim, rng = NativeRobot(policy, model), np.random.default_rng(args.seed)
         for e in range(args.episodes):
             spread = config.reset.pos_xy
@@ -178,8 +193,8 @@ def main() -> int:
             rows.append(row)
             print(json.dumps(row), flush=True)
     write_json(args.out, {"policy": str(args.policy), "levels": args.levels,
-                          "terrain_types": args.terrain_types, "episodes": args.episodes,
-                          "variants": args.variants, "speed": args.speed,
+                          "terrain_types": types, "episodes": args.episodes,
+                          "variants": variants, "speed": args.speed,
                           "ground": "boxes" if args.boxes else "height field",
                           "seconds": args.seconds, "seed": args.seed,
                           "device": "cpu (MJX)" if args.mjx else "cpu (native MuJoCo)",

@@ -12,6 +12,8 @@ velocity, mass and friction.
 
 from __future__ import annotations
 
+from types import MappingProxyType
+
 from envs.g1_rough import G1_TERMINATION, isaac_g1_rewards
 from jaxloco.sim.randomization import RandomizationConfig
 from jaxloco.sim.robot import PhysicsConfig
@@ -39,7 +41,8 @@ def g1_manipulation(config_class, rewards, episode_length_s: float):
 # 0.01, the first g1_carry_box run's (and the hierarchical g1_push_cart run's) action std rose
 # from 1.0 to 1.5 (2.1) over training, 0.75 rad of noise on every joint target, while it fell
 # to 0.7 on g1_rough. Isaac Lab's Franka lift uses 0.006, its Allegro in-hand cube 0.002.
-MANIPULATION_PPO = {"num_envs": 8192, "num_iterations": 6000, "entropy_coef": 0.003}
+MANIPULATION_PPO = MappingProxyType({"num_envs": 8192, "num_iterations": 6000,
+                                     "entropy_coef": 0.003})
 
 
 def default_config() -> CarryConfig:

@@ -447,10 +447,10 @@ def test_run_dir_is_refused_before_the_env_is_built(tmp_path, monkeypatch):
     (["env.physics.colliders=elbows"], "robot h1 has no collider sets ['elbows']"),
     (["env.ctrl_dt=0.01"], "trained at a control period of 0.02 s, h1_flat steps at 0.01 s"),
     (["--scene", "boxes"], "--scene boxes needs --backend mujoco"),
-    (["--backend", "mujoco", "--scene", "boxes"], "--scene boxes builds terrain tiles; h1_flat"),
+    (["--backend", "mujoco", "--scene", "boxes"], "tiles of boxes need a task with terrain"),
     (["--stage", "0"], "--stage is for the loco-manipulation tasks; h1_flat has no stages"),
     (["--policy", str(REPO / "policies" / "h1_rough.npz"), "--backend", "mujoco", "--scene",
-      "boxes", "--terrain-types", "wave"], "--scene boxes builds only pyramid_stairs"),
+      "boxes", "--terrain-types", "wave"], "not ['wave'] (h1_rough: --scene boxes,"),
     (["--policy", str(REPO / "policies" / "h1_rough.npz"), "--backend", "mujoco", "--scene",
       "boxes", "--levels", "10"], "terrain levels [10] outside 0..9"),
 ])

@@ -1,7 +1,8 @@
 """Vmapped evaluation of a multi-phase loco-manipulation task (``jaxloco.tasks.manipulation``:
 carry a box, push a cart).
 
-Every env runs one episode at the last curriculum stage (the full randomisation range), with
+Every env runs one episode at a curriculum stage (default the last: the full randomisation
+range), with
 deterministic actions and no observation noise, until it succeeds, fails or times out.
 Reported overall and per bin of the task's ``BIN`` quantity (box or cart mass): success rate,
 time to success, each of the task's ``FAILURES`` (a drop, a fall, walking into a table or the

@@ -57,6 +57,8 @@ def native_model(robot: str, terrain: Terrain | None = None,
     on ``terrain``'s height field (the one MJX trains on) in place of the floor plane, if
     given. box_tiles: [(level, column)] of the terrain's stairs and boxes tiles to build from
     box geoms instead (``terrain.tile_boxes``), on flat ground, with no height field."""
+    if box_tiles is not None and terrain is None:
+        raise ValueError("native_model: box_tiles are tiles of a terrain; pass the terrain")
     spec = stock_spec(robot) if spec is None else spec
     if terrain is not None:
         for geom in [g for g in spec.geoms if g.type == mujoco.mjtGeom.mjGEOM_PLANE]:

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from jaxloco.sim.terrain import TYPES
+from jaxloco.sim.terrain import BOX_TYPES, TYPES
 
 
 class TileSelectionError(ValueError):
@@ -49,3 +49,21 @@ def terrain_columns(terrain: Any, types: Sequence[str] | None) -> np.ndarray | N
     if columns.size == 0:
         raise TileSelectionError(f"this terrain has no column of {list(types)}")
     return columns
+
+
+def box_tiles(terrain: Any, levels: Sequence[int] | None, types: Sequence[str] | None
+              ) -> tuple[list[str], list[tuple[int, int]]]:
+    """(the types, [(level, column)]) of the tiles to build from boxes for native episodes on
+    ``levels`` (default all) and ``types`` (default every one of ``BOX_TYPES``); refuses a
+    flat task, a type that boxes cannot build and a level outside the grid."""
+    if terrain is None:
+        raise TileSelectionError("tiles of boxes need a task with terrain; this one is flat")
+    types = list(types or BOX_TYPES)
+    if set(types) - set(BOX_TYPES):
+        raise TileSelectionError(f"only {', '.join(BOX_TYPES)} tiles can be built from boxes, "
+                                 f"not {sorted(set(types) - set(BOX_TYPES))}")
+    cfg = terrain.config
+    columns = terrain_columns(terrain, types)
+    tile_placement(1, cfg.num_levels, cfg.num_cols, levels, columns)  # refuses bad levels
+    chosen = range(cfg.num_levels) if levels is None else levels
+    return types, [(int(i), int(j)) for i in chosen for j in columns]
