@@ -56,8 +56,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scene", choices=("task", "stairs", "boxes"), default="task",
                         help="with --backend mujoco: the task's own ground (default), a "
                         "straight staircase of boxes (--step-height), or on a rough task "
-                        "the terrain's stairs and boxes tiles of --levels built from box geoms "
-                        "on flat ground (no height field)")
+                        "the terrain's stairs and boxes tiles built from box geoms, the other "
+                        "types' flat (no height field)")
     parser.add_argument("--step-height", type=float, default=0.2,
                         help="riser height of --scene stairs, m (8 risers, 0.3 m treads)")
     parser.add_argument("--stage", type=int, default=None,

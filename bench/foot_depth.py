@@ -134,8 +134,8 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--boxes", action="store_true",
-                        help="the tiles of --levels and --terrain-types built from boxes "
-                        "(eval.py --scene boxes) instead of the height field")
+                        help="the --terrain-types' tiles built from boxes (eval.py --scene "
+                        "boxes) instead of the height field")
     parser.add_argument("--mjx", action="store_true",
                         help="read the feet in MJX (the training env) instead of native MuJoCo")
     parser.add_argument("--out", type=Path)
@@ -164,7 +164,7 @@ def main() -> int:
     cfg = terrain.config
     types, built = args.terrain_types, None
     try:
-        if args.boxes:  # every chosen level's tiles of the chosen types, built from boxes
+        if args.boxes:  # the chosen types' tiles of every level, built from boxes
             types, built = box_tiles(terrain, args.levels, types)
         levels, cols = tile_placement(args.episodes, cfg.num_levels, cfg.num_cols, args.levels,
                                       terrain_columns(terrain, types))

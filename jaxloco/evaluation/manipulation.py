@@ -2,8 +2,8 @@
 carry a box, push a cart).
 
 Every env runs one episode at a curriculum stage (default the last: the full randomisation
-range), with
-deterministic actions and no observation noise, until it succeeds, fails or times out.
+range), with deterministic actions and no observation noise, until it succeeds, fails or
+times out.
 Reported overall and per bin of the task's ``BIN`` quantity (box or cart mass): success rate,
 time to success, each of the task's ``FAILURES`` (a drop, a fall, walking into a table or the
 cart...; an episode counts under the first that applies), time-outs, and how far the

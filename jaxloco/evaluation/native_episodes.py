@@ -5,11 +5,11 @@ The scene is the robot's stock Menagerie model (every collision shape) with the 
 objects added (``native_task_model``): there, tables and the cart's body block the robot too
 (in the MJX training model they touch only objects, and the task ends an episode that walks
 into one). Each episode's layout is drawn by the MJX env's own reset at the curriculum stage
-evaluated (default the last) and copied over: the objects' joints, the fixtures' and markers' poses, and the object
-properties (mass, inertia, friction, joint damping, springs and ranges) that the task writes
-into its model, after every step too (the door's latch is its hinge's range). The numpy
-policy and its PD law run at every physics step (a hierarchical file composes the joint
-action with its walker, ``NumpyPolicy.compose``).
+evaluated (default the last) and copied over: the objects' joints, the fixtures' and
+markers' poses, and the object properties (mass, inertia, friction, joint damping, springs
+and ranges) that the task writes into its model, after every step too (the door's latch is
+its hinge's range). The numpy policy and its PD law run at every physics step (a
+hierarchical file composes the joint action with its walker, ``NumpyPolicy.compose``).
 
 The task's own functions judge the native state: its quantities (``_quantities``, run on the
 native arrays re-indexed to the training model's geoms and sites, the stock hand meshes

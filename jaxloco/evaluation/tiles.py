@@ -54,8 +54,10 @@ def terrain_columns(terrain: Any, types: Sequence[str] | None) -> np.ndarray | N
 def box_tiles(terrain: Any, levels: Sequence[int] | None, types: Sequence[str] | None
               ) -> tuple[list[str], list[tuple[int, int]]]:
     """(the types, [(level, column)]) of the tiles to build from boxes for native episodes on
-    ``levels`` (default all) and ``types`` (default every one of ``BOX_TYPES``); refuses a
-    flat task, a type that boxes cannot build and a level outside the grid."""
+    ``levels`` (default all) and ``types`` (default every one of ``BOX_TYPES``): every level
+    of those types' columns, so that an episode that leaves its tile meets the grid's own
+    neighbours (the other types' tiles stay flat). Refuses a flat task, a type that boxes
+    cannot build and a level outside the grid."""
     if terrain is None:
         raise TileSelectionError("tiles of boxes need a task with terrain; this one is flat")
     types = list(types or BOX_TYPES)
@@ -65,5 +67,4 @@ def box_tiles(terrain: Any, levels: Sequence[int] | None, types: Sequence[str] |
     cfg = terrain.config
     columns = terrain_columns(terrain, types)
     tile_placement(1, cfg.num_levels, cfg.num_cols, levels, columns)  # refuses bad levels
-    chosen = range(cfg.num_levels) if levels is None else levels
-    return types, [(int(i), int(j)) for i in chosen for j in columns]
+    return types, [(i, int(j)) for i in range(cfg.num_levels) for j in columns]
