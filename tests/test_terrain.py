@@ -2,6 +2,7 @@
 with MuJoCo's own ray cast on the same height field."""
 
 import dataclasses
+import re
 
 import jax.numpy as jnp
 import mujoco
@@ -140,6 +141,23 @@ def test_tiles_of_boxes_rebuild_the_grid(small):
         T.tile_boxes(small, [(0, slope)])
     with pytest.raises(ValueError, match="outside 4 levels"):
         T.tile_boxes(small, [(4, cols[0])])
+
+
+def test_box_tiles_selection(small):
+    """What --scene boxes builds: every level of the chosen box-built types' columns."""
+    from jaxloco.evaluation.tiles import TileSelectionError, box_tiles
+
+    types, tiles = box_tiles(small, [3], None)
+    assert types == list(T.BOX_TYPES)
+    cols = [j for j in range(SMALL.num_cols) if T.TYPES[small.types[j]] in T.BOX_TYPES]
+    assert tiles == [(i, j) for i in range(SMALL.num_levels) for j in cols]
+    types, tiles = box_tiles(small, None, ["boxes"])
+    assert {T.TYPES[small.types[j]] for _, j in tiles} == {"boxes"} and len(tiles) == 4
+    for args, message in (((None, None, None), "need a task with terrain"),
+                          ((small, None, ["wave"]), "not ['wave']"),
+                          ((small, [4], None), "levels [4] outside 0..3")):
+        with pytest.raises(TileSelectionError, match=re.escape(message)):
+            box_tiles(*args)
 
 
 def test_preview_png(tmp_path, small):
