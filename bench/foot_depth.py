@@ -1,4 +1,4 @@
-"""How deep a terrain policy's foot shapes sink into the height field in native MuJoCo: each
+"""How deep a terrain policy's foot shapes go into the height field in native MuJoCo: each
 control step, the height of every foot sphere's centre over the terrain surface straight
 above or below it (a ray onto the scene's ground, as the native height scan reads it); JSON
 out. On the CPU, no JAX in the loop.
@@ -17,9 +17,9 @@ contact reading there; ``--variants`` and ``--boxes`` do not apply).
 
 Per variant (bench/sim2sim_gap.py's scenes) and episode: control steps run (to a fall or the
 end), the lowest centre height, the share of steps with some centre under the surface and
-the deepest contact. Only spherical foot shapes are read (the G1's; the H1's feet are capsules). A
-fall ends an episode by base height and tilt (not torso contact, which the "colliders" scene
-cannot see) or a non-finite state. The starts are drawn here (within the task's reset
+the deepest contact. Only spherical foot shapes are read (the G1's; the H1's feet are
+capsules). A fall ends an episode by base height and tilt (not torso contact, which the
+"colliders" scene cannot see) or a non-finite state. The starts are drawn here (within the task's reset
 spread of the tile centre, random yaw), not eval.py's.
 """
 
