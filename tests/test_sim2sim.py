@@ -96,7 +96,8 @@ def test_sim2sim_loop_has_no_jax():
 
 def test_video_of_recorded_episodes(tmp_path, policy_file):
     """Native episodes recorded and rendered with the meshes (headless EGL), in a subprocess
-    because MUJOCO_GL must be set before the first GL context."""
+    because MUJOCO_GL must be set before the first GL context; a scene of over 10,000 geoms
+    draws the robot too."""
     import os
 
     out = tmp_path / "clip.gif"
@@ -110,6 +111,24 @@ cmds = command_grid()[:2]
 rep = evaluate_native(NumpyPolicy.load({str(policy_file)!r}), cmds, 1, episode_s=0.3, record=2)
 assert len(rep['qpos']) == 2 and rep['qpos'][0].shape[1] == 26
 render(rep['qpos'], cmds, {str(out)!r}, native_model('h1'))
+# a scene of more geoms than MuJoCo's default 10,000 (the whole grid's stairs and boxes tiles
+# built from boxes, world geoms first): the robot's are drawn too
+import mujoco
+import envs
+from jaxloco.evaluation.tiles import box_tiles
+from jaxloco.evaluation.video import make_renderer
+from jaxloco.sim import terrain as T
+from jaxloco.tasks import get_task
+terrain = T.of_config(get_task('h1_rough').config())
+model = native_model('h1', terrain, box_tiles=box_tiles(terrain, None, None)[1])
+assert model.ngeom > 10000
+data = mujoco.MjData(model)
+mujoco.mj_forward(model, data)
+renderer = make_renderer(model, 48, 64)
+renderer.update_scene(data)
+robot = {{g for g in range(model.ngeom) if model.geom_bodyid[g] != 0}}
+drawn = {{int(renderer.scene.geoms[i].objid) for i in range(renderer.scene.ngeom)}}
+assert robot & drawn, 'no robot geom drawn'
 """
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     run = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)

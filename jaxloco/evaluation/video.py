@@ -15,6 +15,13 @@ import mujoco
 import numpy as np
 
 
+def make_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Renderer:
+    """A renderer with room for every geom of ``model``: a terrain built from boxes has some
+    15,000, over the default 10,000, and the robot's geoms, after the world's, would be the
+    ones left out."""
+    return mujoco.Renderer(model, height, width, max_geom=max(10000, model.ngeom + 1000))
+
+
 def render(qpos_episodes: Sequence[np.ndarray], commands: Sequence[Any], path: str | Path,
            model: mujoco.MjModel, ctrl_dt: float = 0.02, fps: int = 10,
            size: tuple[int, int] = (256, 192),
@@ -32,7 +39,7 @@ def render(qpos_episodes: Sequence[np.ndarray], commands: Sequence[Any], path: s
     model.vis.headlight.diffuse[:] = 0.8
     data = mujoco.MjData(model)
     width, height = size
-    renderer = mujoco.Renderer(model, height, width)
+    renderer = make_renderer(model, height, width)
     camera = mujoco.MjvCamera()  # a free camera whose look-at point follows the base
     camera.elevation, camera.azimuth = -15.0, 135.0
     # 3.5 m for the H1 (base ~1 m up), closer for a smaller robot: scaled by the first
