@@ -56,8 +56,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scene", choices=("task", "stairs", "boxes"), default="task",
                         help="with --backend mujoco: the task's own ground (default), a "
                         "straight staircase of boxes (--step-height), or on a rough task "
-                        "the terrain's stairs and boxes tiles built from box geoms, the other "
-                        "types' flat (no height field)")
+                        "every stairs and boxes tile of the terrain, at every level, built "
+                        "from box geoms, the other types' flat (no height field)")
     parser.add_argument("--step-height", type=float, default=0.2,
                         help="riser height of --scene stairs, m (8 risers, 0.3 m treads)")
     parser.add_argument("--stage", type=int, default=None,
@@ -140,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.scene == "stairs":
             return _stairs(args, policy, path, name, per, seconds)
         terrain = T.of_config(task_config)
-        types, model, ground = args.terrain_types, None, "a floor"
+        types, model, ground, tiles = args.terrain_types, None, "a floor", []
         if terrain is not None:
             ground = "its terrain grid"
         try:
@@ -161,6 +161,7 @@ def main(argv: list[str] | None = None) -> int:
         return _finish(report, commands, args, policy.meta["ctrl_dt"], path, name, "mujoco",
                        {"episode_s": seconds, "noise": False, "levels": args.levels,
                         "terrain_types": types, "scene": args.scene,
+                        "box_tiles": len(tiles),
                         "device": "cpu (native MuJoCo)"},
                        lambda: model if model is not None
                        else native_model(policy.meta["robot"], terrain))

@@ -1,4 +1,4 @@
-"""How deep a terrain policy's foot shapes go into the height field in native MuJoCo: each
+"""How deep a terrain policy's foot shapes go into the terrain in native MuJoCo: each
 control step, the height of every foot sphere's centre over the terrain surface straight
 above or below it (a ray onto the scene's ground, as the native height scan reads it); JSON
 out. On the CPU, no JAX in the loop.
@@ -11,16 +11,17 @@ let it in, or (beside a vertical riser of --boxes, whose top is above the centre
 pressed against the riser: there the reading is the riser's height, not a depth. So each
 episode also reports the deepest penetration among the foot contacts MuJoCo found
 (``deepest_contact_m``, the most negative contact distance; a contact it missed is not in
-it). --boxes runs on the same tiles built from box geoms (eval.py --scene boxes). --mjx reads
-the centres in MJX instead, against the height field's surface as MJX collides with it (no
-contact reading there; ``--variants`` and ``--boxes`` do not apply).
+it). --boxes runs on the terrain's stairs and boxes tiles built from box geoms, every one at
+every level (eval.py --scene boxes), episodes on the chosen ones. --mjx reads the centres in
+MJX instead, against the height field's surface as MJX collides with it (no contact reading
+there; ``--variants`` and ``--boxes`` do not apply).
 
 Per variant (bench/sim2sim_gap.py's scenes) and episode: control steps run (to a fall or the
 end), the lowest centre height, the share of steps with some centre under the surface and
 the deepest contact. Only spherical foot shapes are read (the G1's; the H1's feet are
 capsules). A fall ends an episode by base height and tilt (not torso contact, which the
-"colliders" scene cannot see) or a non-finite state. The starts are drawn here (within the task's reset
-spread of the tile centre, random yaw), not eval.py's.
+"colliders" scene cannot see) or a non-finite state. The starts are drawn here (within the
+task's reset spread of the tile centre, random yaw), not eval.py's.
 """
 
 from __future__ import annotations
@@ -134,7 +135,7 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--boxes", action="store_true",
-                        help="the --terrain-types' tiles built from boxes (eval.py --scene "
+                        help="every stairs and boxes tile built from boxes (eval.py --scene "
                         "boxes) instead of the height field")
     parser.add_argument("--mjx", action="store_true",
                         help="read the feet in MJX (the training env) instead of native MuJoCo")
@@ -164,7 +165,7 @@ def main() -> int:
     cfg = terrain.config
     types, built = args.terrain_types, None
     try:
-        if args.boxes:  # the chosen types' tiles of every level, built from boxes
+        if args.boxes:  # every stairs and boxes tile, built from boxes
             types, built = box_tiles(terrain, args.levels, types)
         levels, cols = tile_placement(args.episodes, cfg.num_levels, cfg.num_cols, args.levels,
                                       terrain_columns(terrain, types))

@@ -144,15 +144,17 @@ def test_tiles_of_boxes_rebuild_the_grid(small):
 
 
 def test_box_tiles_selection(small):
-    """What --scene boxes builds: every level of the chosen box-built types' columns."""
+    """What --scene boxes builds: every level of every box-built type's columns, whatever
+    the episodes start on."""
     from jaxloco.evaluation.tiles import TileSelectionError, box_tiles
 
     types, tiles = box_tiles(small, [3], None)
     assert types == list(T.BOX_TYPES)
     cols = [j for j in range(SMALL.num_cols) if T.TYPES[small.types[j]] in T.BOX_TYPES]
     assert tiles == [(i, j) for i in range(SMALL.num_levels) for j in cols]
-    types, tiles = box_tiles(small, None, ["boxes"])
-    assert {T.TYPES[small.types[j]] for _, j in tiles} == {"boxes"} and len(tiles) == 4
+    # episodes on one type: still every box-built tile
+    types, only_boxes = box_tiles(small, None, ["boxes"])
+    assert types == ["boxes"] and only_boxes == tiles
     for args, message in (((None, None, None), "need a task with terrain"),
                           ((small, None, ["wave"]), "not ['wave']"),
                           ((small, [4], None), "levels [4] outside 0..3")):

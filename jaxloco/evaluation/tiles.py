@@ -53,10 +53,11 @@ def terrain_columns(terrain: Any, types: Sequence[str] | None) -> np.ndarray | N
 
 def box_tiles(terrain: Any, levels: Sequence[int] | None, types: Sequence[str] | None
               ) -> tuple[list[str], list[tuple[int, int]]]:
-    """(the types, [(level, column)]) of the tiles to build from boxes for native episodes on
-    ``levels`` (default all) and ``types`` (default every one of ``BOX_TYPES``): every level
-    of those types' columns, so that an episode that leaves its tile meets the grid's own
-    neighbours (the other types' tiles stay flat). Refuses a flat task, a type that boxes
+    """(the types to place episodes on, [(level, column)] of the tiles to build from boxes)
+    for native episodes on ``levels`` (default all) and ``types`` (default every one of
+    ``BOX_TYPES``). Built: every tile of every ``BOX_TYPES`` column at every level, whatever
+    the episodes start on, so that an episode that leaves its tile meets the grid's own
+    neighbours (the other types' tiles are flat). Refuses a flat task, a type that boxes
     cannot build and a level outside the grid."""
     if terrain is None:
         raise TileSelectionError("tiles of boxes need a task with terrain; this one is flat")
@@ -65,6 +66,7 @@ def box_tiles(terrain: Any, levels: Sequence[int] | None, types: Sequence[str] |
         raise TileSelectionError(f"only {', '.join(BOX_TYPES)} tiles can be built from boxes, "
                                  f"not {sorted(set(types) - set(BOX_TYPES))}")
     cfg = terrain.config
-    columns = terrain_columns(terrain, types)
-    tile_placement(1, cfg.num_levels, cfg.num_cols, levels, columns)  # refuses bad levels
-    return types, [(i, int(j)) for i in range(cfg.num_levels) for j in columns]
+    tile_placement(1, cfg.num_levels, cfg.num_cols, levels,  # refuses bad levels and types
+                   terrain_columns(terrain, types))
+    built = terrain_columns(terrain, BOX_TYPES)
+    return types, [(i, int(j)) for i in range(cfg.num_levels) for j in built]
