@@ -66,10 +66,22 @@ def column_types(cfg: TerrainConfig) -> np.ndarray:
     return np.repeat(np.arange(len(TYPES)), counts)
 
 
+def _cells(cfg: TerrainConfig) -> tuple[int, int]:
+    """(vertices along a tile's edge, vertices of border on each side of the tiles)."""
+    hs = cfg.horizontal_scale
+    return int(round(cfg.tile_size / hs)), int(round(cfg.border / hs))
+
+
+def _tile_window(cfg: TerrainConfig, level: int, column: int) -> tuple[slice, slice]:
+    """(rows, columns) of the height grid that hold tile (level, column)."""
+    n, b = _cells(cfg)
+    return slice(b + column * n, b + (column + 1) * n), slice(b + level * n, b + (level + 1) * n)
+
+
 def _tile(kind: str, difficulty: float, cfg: TerrainConfig, rng: np.random.Generator) -> np.ndarray:
     """[n, n] vertex heights of one tile (n = tile_size / horizontal_scale), m."""
     hs = cfg.horizontal_scale
-    n = int(round(cfg.tile_size / hs))
+    n = _cells(cfg)[0]
     coords = (np.arange(n) + 0.5) * hs
     x, y = np.meshgrid(coords, coords, indexing="xy")  # [row=y, col=x]
     edge = np.minimum(np.minimum(x, cfg.tile_size - x), np.minimum(y, cfg.tile_size - y))
@@ -138,9 +150,7 @@ class Terrain:
 def generate(cfg: TerrainConfig) -> Terrain:
     """Deterministic for a seed: the same config always gives the same heights."""
     rng = np.random.default_rng(cfg.seed)
-    hs = cfg.horizontal_scale
-    n = int(round(cfg.tile_size / hs))
-    b = int(round(cfg.border / hs))
+    n, b = _cells(cfg)
     types = column_types(cfg)
     heights = np.zeros((cfg.num_cols * n + 2 * b + 1, cfg.num_levels * n + 2 * b + 1))
     origins = np.zeros((cfg.num_levels, cfg.num_cols, 3))
@@ -148,7 +158,7 @@ def generate(cfg: TerrainConfig) -> Terrain:
         for j, t in enumerate(types):
             difficulty = (i + rng.uniform()) / cfg.num_levels
             tile = _tile(TYPES[t], difficulty, cfg, rng)
-            heights[b + j * n: b + (j + 1) * n, b + i * n: b + (i + 1) * n] = tile
+            heights[_tile_window(cfg, i, j)] = tile
             origins[i, j] = [(i + 0.5) * cfg.tile_size, (j + 0.5) * cfg.tile_size,
                              tile[n // 2, n // 2]]
     heights = np.round(heights / cfg.vertical_scale) * cfg.vertical_scale
@@ -217,8 +227,7 @@ def tile_boxes(terrain: Terrain, tiles) -> np.ndarray:
     risers instead of MuJoCo's sloped triangles. Runs of equal height merge into one box; every
     box reaches down to 1 m below the lowest top."""
     cfg = terrain.config
-    hs, n, b = cfg.horizontal_scale, int(round(cfg.tile_size / cfg.horizontal_scale)), \
-        int(round(cfg.border / cfg.horizontal_scale))
+    hs, (n, b) = cfg.horizontal_scale, _cells(cfg)
     tiles = sorted({(int(i), int(j)) for i, j in tiles})
     for i, j in tiles:
         if not (0 <= i < cfg.num_levels and 0 <= j < cfg.num_cols):
@@ -227,8 +236,7 @@ def tile_boxes(terrain: Terrain, tiles) -> np.ndarray:
         if TYPES[terrain.types[j]] not in BOX_TYPES:
             raise ValueError(f"column {j} is {TYPES[terrain.types[j]]}: only "
                              f"{', '.join(BOX_TYPES)} tiles can be built from boxes")
-    bottom = min([0.0] + [float(terrain.heights[b + j * n: b + (j + 1) * n,
-                                                b + i * n: b + (i + 1) * n].min())
+    bottom = min([0.0] + [float(terrain.heights[_tile_window(cfg, i, j)].min())
                           for i, j in tiles]) - 1.0
     boxes = []
 
@@ -238,8 +246,9 @@ def tile_boxes(terrain: Terrain, tiles) -> np.ndarray:
 
     # the tiles: vertex (r, c) of the grid sits at world (x0 + c hs, x0 + r hs)
     for i, j in tiles:
-        r0, c0 = b + j * n, b + i * n
-        cells = terrain.heights[r0:r0 + n, c0:c0 + n]
+        rows, cols = _tile_window(cfg, i, j)
+        r0, c0 = rows.start, cols.start
+        cells = terrain.heights[rows, cols]
         for ra, ca, rb, cb in _rectangles(cells):
             add(terrain.x0 + (c0 + ca - 0.5) * hs, terrain.x0 + (r0 + ra - 0.5) * hs,
                 terrain.x0 + (c0 + cb - 0.5) * hs, terrain.x0 + (r0 + rb - 0.5) * hs,
