@@ -140,14 +140,14 @@ def main(argv: list[str] | None = None) -> int:
         if args.scene == "stairs":
             return _stairs(args, policy, path, name, per, seconds)
         terrain = T.of_config(task_config)
-        types, model, ground, tiles = args.terrain_types, None, "a floor", []
-        if terrain is not None:
-            ground = "its terrain grid"
+        types, tiles = args.terrain_types, []
+        ground = "its terrain grid" if terrain is not None else "a floor"
         try:
             if args.scene == "boxes":
                 types, tiles = box_tiles(terrain, args.levels, args.terrain_types)
-                model = native_model(policy.meta["robot"], terrain, box_tiles=tiles)
                 ground = f"{len(tiles)} tiles of its terrain built from boxes"
+            # one scene for the episodes and the video
+            model = native_model(policy.meta["robot"], terrain, box_tiles=tiles or None)
             print(f"sim-to-sim: {path} in native MuJoCo (stock {policy.meta['robot']} model on "
                   f"{ground}), {len(commands)} commands x {per} episodes of {seconds:.0f} s")
             report = evaluate_native(policy, commands, per, episode_s=seconds, seed=args.seed,
@@ -163,8 +163,7 @@ def main(argv: list[str] | None = None) -> int:
                         "terrain_types": types, "scene": args.scene,
                         "box_tiles": len(tiles),
                         "device": "cpu (native MuJoCo)"},
-                       lambda: model if model is not None
-                       else native_model(policy.meta["robot"], terrain))
+                       lambda: model)
     env_config = ev.eval_env_config(task_config, noise=args.noise)
     if args.seconds:
         env_config = dataclasses.replace(env_config, episode_length_s=args.seconds)

@@ -29,6 +29,7 @@ from jaxloco.sim.terrain import Terrain, scan_offsets
 # Only the ground (group 0) is seen by the height rays: the stock models put their collision
 # shapes in group 3 and their meshes in group 2.
 _GROUND_GROUP = np.array([1, 0, 0, 0, 0, 0], np.uint8)
+_BOX_GEOM = "terrain_box"  # the name prefix of native_model's terrain boxes
 _CROSS = np.array([[0, 0], [0.25, 0], [-0.25, 0], [0, 0.25], [0, -0.25]])
 
 
@@ -60,16 +61,17 @@ def native_model(robot: str, terrain: Terrain | None = None,
     if box_tiles is not None and terrain is None:
         raise ValueError("native_model: box_tiles are tiles of a terrain; pass the terrain")
     spec = stock_spec(robot) if spec is None else spec
-    if terrain is not None:
-        for geom in [g for g in spec.geoms if g.type == mujoco.mjtGeom.mjGEOM_PLANE]:
-            spec.delete(geom)
-    if terrain is not None and box_tiles is not None:
+    if terrain is None:
+        return spec.compile()
+    for geom in [g for g in spec.geoms if g.type == mujoco.mjtGeom.mjGEOM_PLANE]:
+        spec.delete(geom)
+    if box_tiles is not None:
         for k, (x, y, z, hx, hy, hz) in enumerate(T.tile_boxes(terrain, box_tiles)):
             shade = 0.5 + 0.1 * ((k * 7) % 4) / 3
-            spec.worldbody.add_geom(name=f"terrain_box{k}", type=mujoco.mjtGeom.mjGEOM_BOX,
+            spec.worldbody.add_geom(name=f"{_BOX_GEOM}{k}", type=mujoco.mjtGeom.mjGEOM_BOX,
                                     pos=[x, y, z], size=[hx, hy, hz],
                                     rgba=[shade, shade + 0.05, shade, 1])
-    elif terrain is not None:
+    else:
         data, size, pos = terrain.mujoco_hfield()
         spec.add_hfield(name="terrain", size=list(size), nrow=data.shape[0], ncol=data.shape[1],
                         userdata=np.asarray(data, np.float32).ravel().tolist())
@@ -80,7 +82,7 @@ def native_model(robot: str, terrain: Terrain | None = None,
 
 def has_terrain(model: mujoco.MjModel) -> bool:
     """Whether ``native_model`` built a terrain into ``model`` (a height field or boxes)."""
-    return model.nhfield > 0 or any(model.geom(i).name.startswith("terrain_box")
+    return model.nhfield > 0 or any(model.geom(i).name.startswith(_BOX_GEOM)
                                     for i in range(model.ngeom))
 
 
