@@ -13,13 +13,13 @@ import numpy as np
 import pytest
 
 from jaxloco.sim import objects as obj
-from jaxloco.tasks import curriculum, get_task, phases
+from jaxloco.tasks import curriculum, get_task, holding, phases
 from manipulation_helpers import hand_made, near_zero_policy, signals_are_declared
 from jaxloco.tasks import rewards as R
 from jaxloco.tasks.carry import CARRY, GRASP, LIFT, PLACE, CarryTask
 from jaxloco.tasks.rewards import Term
 
-N = 2
+N = 3
 
 
 # ----------------------------------------------------------------- pure functions
@@ -38,6 +38,37 @@ def test_stage_curriculum_rule():
     assert stage(4, 0.9, True) == [4, pytest.approx(0.925)]
     assert stage(0, 0.0, False) == [0, 0.0]
     np.testing.assert_allclose(curriculum.lerp_range((1.0, 2.0), (1.0, 8.0), 0.5), [1.0, 5.0])
+
+
+def test_episode_summary_by_hand():
+    """Four episodes: 0 succeeds in 3 s (held start), 1 is dropped and fell (counted once, as
+    dropped: the first failure named), 2 falls, 3 times out (held start). Bins by mass:
+    [1, 4) holds 0 and 1, [4, 8] holds 2 and 3 (the last edge is in)."""
+    from jaxloco.evaluation.manipulation import summarize
+
+    out = {"steps": np.array([150.0, 50.0, 20.0, 500.0]),
+           "terminated": np.array([1.0, 1.0, 1.0, 0.0]),
+           "succeeded": np.array([1.0, 0.0, 0.0, 0.0]), "max_phase": np.array([4, 3, 0, 3]),
+           "success_time": np.array([3.0, -1.0, -1.0, -1.0]),
+           "bin": np.array([1.0, 3.0, 4.0, 8.0]), "held": np.array([1.0, 0.0, 0.0, 1.0]),
+           "failed/dropped": np.array([0.0, 1.0, 0.0, 0.0]),
+           "failed/fell": np.array([0.0, 1.0, 1.0, 0.0])}
+    r = summarize(out, 0.02, ("approach", "grasp", "lift", "carry", "place"),
+                  ("dropped", "fell"), ("box kg", (1.0, 4.0, 8.0)))
+    o = r["overall"]
+    assert o["episodes"] == 4 and o["success_rate"] == 0.25 and o["time_to_success_s"] == 3.0
+    assert o["dropped_rate"] == 0.25 and o["fell_rate"] == 0.25 and o["timeout_rate"] == 0.25
+    assert o["episode_length_s"] == pytest.approx(720 * 0.02 / 4)
+    assert o["reached"] == {"approach": 1.0, "grasp": 0.75, "lift": 0.75, "carry": 0.75,
+                            "place": 0.25}
+    low, high = r["per_bin"]
+    assert (low["episodes"], low["success_rate"], low["dropped_rate"]) == (2, 0.5, 0.5)
+    assert (high["episodes"], high["fell_rate"], high["timeout_rate"]) == (2, 0.5, 0.5)
+    assert r["held_start"]["episodes"] == 2 and r["held_start"]["success_rate"] == 0.5
+    assert r["table_start"]["episodes"] == 2 and r["table_start"]["success_rate"] == 0.0
+    # no held starts (the last stage): no split
+    assert "held_start" not in summarize({**out, "held": np.zeros(4)}, 0.02, ("a",) * 5,
+                                         ("dropped", "fell"), ("box kg", (1.0, 8.0)))
 
 
 def test_phase_advance():
@@ -106,10 +137,19 @@ def carry_jit(carry_env):
 
 @pytest.fixture(scope="module")
 def carry_rollout(carry_env, carry_jit):
+    """0.5 s from three stage-0 resets (seed 3: two with the box on the table, the third with
+    it in hand) of zero actions, but for the held start's arms, which press the box (the
+    holding pose's action)."""
     reset, step = carry_jit
     states = [reset(jax.random.split(jax.random.PRNGKey(3), N))]
-    for _ in range(25):  # 0.5 s of zero actions
-        states.append(step(states[-1], jnp.zeros((N, carry_env.action_size))))
+    held = np.asarray(states[0].info["task"].held)
+    assert held.tolist() == [False, False, True]
+    robot = carry_env.robot
+    hold = carry_env.hold.action(np.asarray(robot.default_pose), robot.action_scale,
+                                 robot.num_joints)
+    actions = jnp.asarray(np.where(held[:, None], hold, 0.0), jnp.float32)
+    for _ in range(25):
+        states.append(step(states[-1], actions))
     return states
 
 
@@ -139,17 +179,39 @@ def test_reset_layout_and_object_observation(carry_env, carry_rollout):
     s = carry_rollout[0]
     info, qpos = s.info["task"], np.asarray(s.pipeline_state.qpos)
     a = carry_env.box.qpos_adr
+    hold = carry_env.hold
     for i in range(N):
         base, box = qpos[i, :3], qpos[i, a:a + 3]
-        # stage 0: the box 0.5 m straight ahead, lying on a 0.8 m table
         yaw = math.atan2(2 * (qpos[i, 3] * qpos[i, 6] + qpos[i, 4] * qpos[i, 5]),
                          1 - 2 * (qpos[i, 5] ** 2 + qpos[i, 6] ** 2))
-        ahead = (box[:2] - base[:2]) @ np.array([math.cos(yaw), math.sin(yaw)])
-        assert ahead == pytest.approx(0.5, abs=1e-4)
-        assert box[2] == pytest.approx(0.9, abs=1e-5)
+        heading = np.array([math.cos(yaw), math.sin(yaw)])
         np.testing.assert_allclose(info.table[i, 2], 0.8, atol=1e-6)
+        # where the box lies on the 0.8 m pick table: 0.1 m before its centre
+        spot = np.asarray(info.table[i, :2]) - 0.1 * heading
+        if not info.held[i]:
+            # stage 0: the box 0.5 m straight ahead, lying on the table, the approach phase
+            ahead = (box[:2] - base[:2]) @ heading
+            assert ahead == pytest.approx(0.5, abs=1e-4)
+            assert box[2] == pytest.approx(0.9, abs=1e-5)
+            np.testing.assert_allclose(box[:2], spot, atol=1e-5)
+            assert int(info.phase[i]) == 0
+        else:
+            # held: the arms in the holding pose, the box where it puts the box (in the base
+            # frame), both hands touching it, the carry phase; the robot stepped back until
+            # the box's front face is 5 cm short of the table's near edge (0.3 m before its
+            # centre)
+            np.testing.assert_allclose(
+                qpos[i, carry_env.ids.qpos_adr[hold.joints]], hold.angles, atol=1e-6)
+            np.testing.assert_allclose(box[:2], base[:2] + hold.box_offset[0] * heading,
+                                       atol=1e-5)
+            assert box[2] - base[2] == pytest.approx(hold.box_offset[2], abs=1e-5)
+            edge = (np.asarray(info.table[i, :2]) - 0.3 * heading - box[:2]) @ heading
+            assert edge == pytest.approx(0.15 + 0.05, abs=1e-4)
+            assert int(info.phase[i]) == CARRY and int(info.max_phase[i]) == CARRY
+            assert list(np.asarray(s.obs["state"][i, -2:])) == [1.0, 1.0]
         # the observed box position is the box in the base frame, by hand
         w, x, y, z = qpos[i, 3:7]
+        box = qpos[i, a:a + 3]
         rot = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
                         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
                         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
@@ -158,7 +220,9 @@ def test_reset_layout_and_object_observation(carry_env, carry_rollout):
         np.testing.assert_allclose(obs[start:start + 3], rot.T @ (box - base), atol=1e-5)
         # and the box's orientation relative to the base: aligned with it at reset
         np.testing.assert_allclose(obs[start + 3:start + 9], [1, 0, 0, 0, 1, 0], atol=1e-5)
-        # the target is 1.0-1.4 m from the box, beside the table, clear of the robot
+        # the target is 1.0-1.4 m from the box's spot on the table, beside the table, clear
+        # of the robot
+        box = np.concatenate([spot, [0.9]])
         d = np.linalg.norm(np.asarray(info.target[i, :2]) - box[:2])
         assert 1.0 - 1e-4 <= d <= 1.4 + 1e-4
         assert np.linalg.norm(np.asarray(info.target[i, :2]) - base[:2]) > 0.5
@@ -182,15 +246,18 @@ def test_zero_action_rollout(carry_env, carry_rollout):
     assert all(bool(jnp.all(jnp.isfinite(s.obs["state"]))) for s in carry_rollout)
     assert not np.any(np.asarray(last.done))
     info = last.info["task"]
-    # the box lies still on the table (not dropped), and its mass is the drawn one
+    # the box lies still on the table (not dropped) or is still in both hands, pressed
+    # between them, and its mass is the drawn one
     a = carry_env.box.qpos_adr
-    np.testing.assert_allclose(last.pipeline_state.qpos[:, a + 2], 0.9, atol=2e-3)
+    np.testing.assert_allclose(last.pipeline_state.qpos[:2, a + 2], 0.9, atol=2e-3)
+    assert last.pipeline_state.qpos[2, a + 2] > 0.6
+    assert list(np.asarray(last.obs["state"][2, -2:])) == [1.0, 1.0]
     assert not np.any(np.asarray(info.dropped))
     assert np.all((np.asarray(info.box_mass) >= 1.0) & (np.asarray(info.box_mass) <= 2.0))
     model = carry_env._task_model(carry_env.mjx_model, jax.tree.map(lambda x: x[0], info))
     assert float(model.body_mass[carry_env.box.body]) == pytest.approx(float(info.box_mass[0]))
-    # standing 0.5 m from the box: the approach phase is over
-    np.testing.assert_array_equal(np.asarray(info.phase), GRASP)
+    # standing 0.5 m from the box: the approach phase is over; carrying since the start
+    np.testing.assert_array_equal(np.asarray(info.phase), [GRASP, GRASP, CARRY])
     assert "reward/approach" in last.metrics and "stage" in last.metrics
     signals_are_declared(carry_env, last)
 
@@ -235,6 +302,42 @@ def test_phase_goals_success_and_drop_on_hand_made_states(carry_env, carry_rollo
     q6, _ = hand_made(carry_env, s, base_pos=np.asarray(info.table))
     assert bool(carry_env._in_table(q6, info)) and bool(carry_env._terminated(q6, info))
     assert not bool(carry_env._terminated(q, info))
+
+
+def test_holding_pose_by_hand(carry_env):
+    """The solved holding pose, put on the model by hand: each hand capsule's axis lies on
+    its face's plane (0.15 m + the capsule's radius - 2 mm out from the box centre; the left
+    hand on the left face), at the centre's height, centred front to back on the face; the
+    pressing pose puts them 6 cm further in. A box out of the arms' reach is a clear error."""
+    m, hold, ids = carry_env.mj_model, carry_env.hold, carry_env.ids
+    d = mujoco.MjData(m)
+    hands = carry_env._hands
+
+    def ends(angles):
+        q = np.array(carry_env.robot.default_pose)
+        q[hold.joints] = angles
+        d.qpos[:] = m.qpos0
+        d.qpos[:7] = (0, 0, carry_env.spawn_height, 1, 0, 0, 0)
+        d.qpos[ids.qpos_adr] = q
+        mujoco.mj_kinematics(m, d)
+        axes = [d.geom_xmat[g].reshape(3, 3)[:, 2] * m.geom_size[g, 1] for g in hands]
+        return np.array([[d.geom_xpos[g] - a, d.geom_xpos[g] + a] for g, a in zip(hands, axes)])
+
+    r = float(m.geom_size[hands[0], 0])
+    centre = hold.box_offset + np.array([0.0, 0.0, carry_env.spawn_height])
+    assert carry_env._hand_sign.tolist() == [1.0, -1.0]
+    for angles, inset, tol in ((hold.angles, 0.002, 1e-3), (hold.press, 0.06, 3e-3)):
+        e = ends(angles)
+        for k, sign in enumerate((1.0, -1.0)):
+            np.testing.assert_allclose(e[k, :, 1], sign * (0.15 + r - inset), atol=tol)
+            np.testing.assert_allclose(e[k, :, 2], centre[2], atol=tol)
+            assert abs(e[k, :, 0].mean() - centre[0]) < tol
+    assert 0.25 <= hold.box_offset[0] <= 0.45 and hold.error < 1e-3
+    lay = carry_env.config.layout
+    with pytest.raises(ValueError, match="cannot hold a box"):
+        holding.holding_pose(m, ids.qpos_adr, hold.joints, np.asarray(carry_env.robot.default_pose),
+                             ids.soft_lower, ids.soft_upper, carry_env.spawn_height, hands,
+                             carry_env._hand_sign, lay.box_half_size, 1.0, lay.hold_reach)
 
 
 def test_object_helpers():

@@ -62,6 +62,7 @@ def evaluate_episodes(env: Any, policy: NumpyPolicy, episodes: int, seed: int = 
         out = {"steps": acc["steps"], "terminated": acc["terminated"],
                "succeeded": info.succeeded, "max_phase": info.max_phase,
                "success_time": info.success_time, "bin": getattr(info, env.BIN[0]),
+               "held": getattr(info, "held", jnp.zeros(n, bool)),
                **{f"failed/{k}": v for k, v in failures.items()},
                "mocap_pos": data.mocap_pos[recorded], "mocap_quat": data.mocap_quat[recorded]}
         return out, traj
@@ -112,8 +113,12 @@ def summarize(out: dict[str, np.ndarray], dt: float, phase_names: tuple[str, ...
     for lo, hi in zip(edges[:-1], edges[1:]):
         sel = (value >= lo) & ((value < hi) | (hi == edges[-1]))
         bins.append({"range": [lo, hi], **block(sel)})
-    return {"overall": block(np.ones_like(succeeded)), "bin": label, "per_bin": bins,
-            "failures": list(failures)}
+    report = {"overall": block(np.ones_like(succeeded)), "bin": label, "per_bin": bins,
+              "failures": list(failures)}
+    held = out.get("held", np.zeros_like(succeeded)).astype(bool)
+    if held.any():  # a stage with starts in hand (the carry task's): both kinds apart
+        report["held_start"], report["table_start"] = block(held), block(~held)
+    return report
 
 
 def format_table(report: dict[str, Any]) -> str:
@@ -132,6 +137,11 @@ def format_table(report: dict[str, Any]) -> str:
                      f"{(f'{t:.1f}' if t is not None else '-'):>8} "
                      + " ".join(f"{r[f + '_rate']:10.1%}" for f in failures)
                      + f" {r['timeout_rate']:8.1%}")
+    for kind in ("held_start", "table_start"):
+        r = report.get(kind)
+        if r and r["episodes"]:
+            lines.append(f"{kind.replace('_', ' '):>11} | {r['episodes']:8d} "
+                         f"{r['success_rate']:8.1%}")
     reached = report["overall"].get("reached", {})
     if reached:
         lines += ["", "phase reached: " + ", ".join(f"{k} {v:.0%}" for k, v in reached.items())]

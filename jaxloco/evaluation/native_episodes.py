@@ -188,7 +188,7 @@ def evaluate_native_episodes(policy: NumpyPolicy, env, episodes: int, seed: int 
 
     failures = env.FAILURES
     out = {k: np.zeros(episodes) for k in ("steps", "terminated", "succeeded", "max_phase",
-                                           "success_time", "bin")}
+                                           "success_time", "bin", "held")}
     out.update({f"failed/{k}": np.zeros(episodes) for k in failures})
     recorded, mocaps = [], []
     for e, key in enumerate(jax.random.split(jax.random.PRNGKey(seed), episodes)):
@@ -240,6 +240,7 @@ def evaluate_native_episodes(policy: NumpyPolicy, env, episodes: int, seed: int 
         out["success_time"][e] = float(info.success_time)
         out["max_phase"][e] = int(info.max_phase)
         out["bin"][e] = float(getattr(info, env.BIN[0]))
+        out["held"][e] = bool(getattr(info, "held", False))
         if e < record:
             recorded.append(np.array(traj))
             mocaps.append((d.mocap_pos.copy(), d.mocap_quat.copy()))

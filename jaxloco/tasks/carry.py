@@ -8,7 +8,10 @@ reset draws the layout relative to where the robot stands: the box on the pick t
 the robot, the target some metres from it to a side or behind, the box's mass and friction,
 the table heights. How far and how heavy grow with each env's stage (a curriculum from its
 running success rate, ``curriculum.stage``): stage 0 is a light box within reach and a target
-beside the table, the last stage the full ranges.
+beside the table, the last stage the full ranges. A reverse curriculum on top: a share of the
+episodes (half at stage 0, none at the last) start with the box already in both hands, in the
+carry phase (the arms in a holding pose that ``holding.holding_pose`` solves for the robot),
+so that carrying and placing are practised before the whole task succeeds.
 
 Phases (``jaxloco.tasks.phases``): approach (base within ``reach_distance`` of the box),
 grasp (both hands touch it), lift (raised ``lift_height`` above where it lay, both hands on
@@ -40,7 +43,7 @@ from mujoco import mjx
 from jaxloco import math as jmath
 from jaxloco.sim import objects as obj
 from jaxloco.sim.env import SimInfo
-from jaxloco.tasks import curriculum
+from jaxloco.tasks import curriculum, holding
 from jaxloco.tasks.manipulation import (LOCOMOTION_TERMS, ManipulationConfig,  # noqa: F401
                                         ManipulationTask, Span, StageConfig, locomotion_terms)
 from jaxloco.tasks.rewards import Term
@@ -73,6 +76,15 @@ class LayoutConfig:
     table, pi: back past the robot); its side is drawn at random, rad."""
     target_floor_share: Span = Span((0.0, 0.0), (0.5, 0.5))
     """Share of targets on the floor instead of a second table (only the upper end counts)."""
+    held_share: Span = Span((0.5, 0.5), (0.0, 0.0))
+    """Share of episodes that start with the box already in both hands, in the carry phase,
+    the robot a step back from the pick table (only the upper end counts): a reverse
+    curriculum, half of the stage-0 episodes, none at the full stage."""
+    hold_height: float = 0.22
+    """The held box's centre above the base at such a start, m (``holding.holding_pose``
+    solves the arms for it; 0.22 m puts a box off a 0.8 m table 0.1 m above where it lay)."""
+    hold_reach: tuple[float, float] = (0.25, 0.45)
+    """How far ahead of the base the held box's centre may be, m (the solve picks)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -156,6 +168,7 @@ class CarryInfo:
     succeeded: jax.Array      # [] bool, latched
     dropped: jax.Array        # [] bool, latched
     success_time: jax.Array   # [] s from reset to success (-1 while not)
+    held: jax.Array           # [] bool: the episode started with the box in hand
 
 
 class CarryTask(ManipulationTask):
@@ -170,7 +183,8 @@ class CarryTask(ManipulationTask):
     TASK_SIGNALS = ("base_xy", "stand_xy", "goal_xy", "hands_pos", "grips_pos",
                     "hands_contact", "object_height_gain", "object_xy", "target_xy",
                     "object_pos", "target_pos", "object_lin_vel", "dropped")
-    TASK_METRICS = ("box_to_target",)
+    TASK_METRICS = ("box_to_target", "held_start", "episode_success_from_table",
+                    "episode_success_from_table@w")
     FAILURES = ("dropped", "fell", "into_table")
     BIN = ("box_mass", "box kg", (1.0, 2.75, 4.5, 6.25, 8.0))
 
@@ -181,6 +195,18 @@ class CarryTask(ManipulationTask):
         self._target_mocap = obj.mocap_index(self.mj_model, self.TARGET)
         self._box_geom = np.array([self.box.geom])
         self._check_rewards()
+        self.hold = self._holding_pose()
+
+    def _holding_pose(self) -> holding.Hold:
+        """The arms' pose with the box in both hands (for the starts with the box held)."""
+        lay, robot = self.config.layout, self.robot
+        if "arms" not in robot.groups:
+            raise ValueError(f"robot {robot.name} has no 'arms' joint group to hold the box with")
+        arms = np.array([robot.joint_names.index(j) for j in robot.groups["arms"]])
+        return holding.holding_pose(
+            self.mj_model, self.ids.qpos_adr, arms, np.asarray(robot.default_pose),
+            self.ids.soft_lower, self.ids.soft_upper, self.spawn_height, self._hands,
+            self._hand_sign, lay.box_half_size, lay.hold_height, lay.hold_reach)
 
     # ----------------------------------------------------------------- scene
 
@@ -197,13 +223,21 @@ class CarryTask(ManipulationTask):
                      cur: dict[str, jax.Array]) -> tuple[mjx.Data, dict[str, jax.Array]]:
         lay = self.config.layout
         d = self.difficulty(cur["stage"])
-        keys = jax.random.split(rng, 10)
+        keys = jax.random.split(rng, 11)
         yaw = jmath.yaw_of(data.qpos[3:7])
         heading = jnp.stack([jnp.cos(yaw), jnp.sin(yaw)])
         left = jnp.stack([-jnp.sin(yaw), jnp.cos(yaw)])
         base_xy = data.qpos[:2]
-        box_xy = (base_xy + self._draw(keys[0], lay.box_distance, d) * heading
-                  + self._draw(keys[1], lay.box_lateral, d) * left)
+        distance = self._draw(keys[0], lay.box_distance, d)
+        box_xy = base_xy + distance * heading + self._draw(keys[1], lay.box_lateral, d) * left
+        # A held start: the box in both hands (the arms in the holding pose), the robot a step
+        # back, until the box's front face is 5 cm short of the pick table's near edge.
+        held = jax.random.uniform(keys[10]) < curriculum.lerp_range(
+            lay.held_share.easy, lay.held_share.full, d)[1]
+        hx = lay.box_half_size[0]
+        edge = distance - hx - 0.05
+        back = jnp.maximum(0.0, self.hold.box_offset[0] + hx + 0.05 - edge)
+        base_xy = jnp.where(held, base_xy - back * heading, base_xy)
         top = self._draw(keys[2], lay.table_height, d)
         # The box lies 5 cm in from the table's near edge.
         inset = lay.table_half_xy[0] - lay.box_half_size[0] - 0.05
@@ -227,9 +261,14 @@ class CarryTask(ManipulationTask):
         target_table = jnp.where(covers, target_table + 1.5 * direction, target_table)
         target_top = jnp.where(on_floor, 0.0, self._draw(keys[7], lay.table_height, d))
         half_z = lay.box_half_size[2]
-        qpos = data.qpos
+        qpos = data.qpos.at[0:2].set(base_xy)
+        arms = self.ids.qpos_adr[self.hold.joints]
+        qpos = qpos.at[arms].set(jnp.where(held, jnp.asarray(self.hold.angles), qpos[arms]))
+        in_hands = jnp.concatenate([base_xy + self.hold.box_offset[0] * heading,
+                                    (qpos[2] + self.hold.box_offset[2])[None]])
         a = self.box.qpos_adr
-        qpos = qpos.at[a:a + 3].set(jnp.concatenate([box_xy, (top + half_z)[None]]))
+        qpos = qpos.at[a:a + 3].set(jnp.where(
+            held, in_hands, jnp.concatenate([box_xy, (top + half_z)[None]])))
         quat = jmath.yaw_quat(yaw)
         qpos = qpos.at[a + 3:a + 7].set(quat)
         mocap_pos = data.mocap_pos.at[self._table_mocap].set(obj.fixture_mocap_pos(table_xy, top))
@@ -243,7 +282,7 @@ class CarryTask(ManipulationTask):
             "target_top": target_top, "box_start_z": top + half_z, "table_yaw": yaw,
             "target_table": target_table, "target_yaw": target_yaw,
             "box_mass": self._draw(keys[8], lay.box_mass, d),
-            "box_friction": self._draw(keys[9], lay.box_friction, d),
+            "box_friction": self._draw(keys[9], lay.box_friction, d), "held": held,
         }
         return data.replace(qpos=qpos, mocap_pos=mocap_pos, mocap_quat=mocap_quat), scene
 
@@ -313,15 +352,16 @@ class CarryTask(ManipulationTask):
     def _task_reset(self, rng: jax.Array, data: mjx.Data, q: dict[str, jax.Array],
                     sim: SimInfo, cur: dict[str, jax.Array], scene: dict[str, jax.Array]
                     ) -> tuple[CarryInfo, dict[str, jax.Array]]:
+        start = jnp.where(scene["held"], CARRY, APPROACH).astype(jnp.int32)
         info = CarryInfo(
-            phase=jnp.zeros((), jnp.int32), max_phase=jnp.zeros((), jnp.int32),
+            phase=start, max_phase=start,
             stage=cur["stage"], success_rate=cur["success_rate"],
             box_start_z=scene["box_start_z"], table=scene["table"], target=scene["target"],
             target_top=scene["target_top"], table_yaw=scene["table_yaw"],
             target_table=scene["target_table"], target_yaw=scene["target_yaw"],
             box_mass=scene["box_mass"],
             box_friction=scene["box_friction"], succeeded=jnp.zeros((), bool),
-            dropped=jnp.zeros((), bool), success_time=-jnp.ones(()))
+            dropped=jnp.zeros((), bool), success_time=-jnp.ones(()), held=scene["held"])
         return info, self._observe(q, info, sim, sim.last_action, noise_key=None)
 
     def _done(self, q: dict[str, jax.Array], info: CarryInfo) -> jax.Array:
@@ -411,7 +451,13 @@ class CarryTask(ManipulationTask):
 
     def _task_metrics(self, q: dict[str, jax.Array], info: CarryInfo, ended: jax.Array
                       ) -> dict[str, jax.Array]:
-        return {"box_to_target": jnp.linalg.norm(q["box_pos"][:2] - info.target[:2])}
+        """The box's distance to the target; the share of envs in a held start; the success
+        of the episodes that ended this iteration having started with the box on the table
+        (the whole task: ``episode_success`` counts the held starts too)."""
+        return {"box_to_target": jnp.linalg.norm(q["box_pos"][:2] - info.target[:2]),
+                "held_start": info.held.astype(jnp.float32),
+                "episode_success_from_table": info.succeeded.astype(jnp.float32),
+                "episode_success_from_table@w": jnp.where(info.held, 0.0, ended)}
 
     def export_meta(self) -> dict[str, Any]:
         lay = self.config.layout

@@ -1,0 +1,113 @@
+"""The arm pose that holds a box: joint angles that put a robot's two hand shapes flat on the
+two side faces of a box in front of it, solved once per task by least squares on the task's
+own MuJoCo model (``holding_pose``). A task that starts some episodes with the object already
+in hand (the carry task's reverse curriculum) sets these angles and puts the box there.
+
+The solve holds the base level at the robot's spawn height and every other joint at the
+default pose. Each hand shape (a capsule along its local z, or a sphere) is to lie on its
+face's plane (the left hand on the box's left face, by the sign of the hand's name), at the
+box centre's height, centred on the face front to back; the box centre is at a fixed height
+above the base and at the distance ahead that the arms reach best. The angles are kept near
+the default pose by a small weight, within the soft joint limits.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+from scipy.optimize import least_squares
+
+_PULL = 0.005
+"""Weight of (angle - default) in the residuals, m per rad: picks one pose among many."""
+_MAX_ERROR = 0.003
+"""Largest residual (m) of a pose that counts as holding the box."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Hold:
+    """A solved holding pose (numpy, fixed for the task)."""
+
+    joints: np.ndarray
+    """[K] indices of the posed joints in the robot's joint order."""
+    angles: np.ndarray
+    """[K] their angles with the hands on the faces, rad."""
+    press: np.ndarray
+    """[K] their angles with the faces ``press`` m further in: a PD target there squeezes."""
+    box_offset: np.ndarray
+    """[3] the box centre in the base frame (base level at its spawn height), m."""
+    error: float
+    """Largest residual of the solve, m."""
+
+    def action(self, default_pose: np.ndarray, action_scale: float,
+               num_joints: int) -> np.ndarray:
+        """[J] the policy action whose PD targets are the pressing pose (other joints at
+        their defaults): what a policy that holds the box still would output."""
+        a = np.zeros(num_joints, np.float32)
+        a[self.joints] = (self.press - default_pose[self.joints]) / action_scale
+        return a
+
+
+def _hand_ends(model: mujoco.MjModel, data: mujoco.MjData, geom: int) -> np.ndarray:
+    """[E, 3] the end points of a capsule's axis, or a sphere's centre, in the world."""
+    centre = data.geom_xpos[geom]
+    if model.geom_type[geom] != mujoco.mjtGeom.mjGEOM_CAPSULE:
+        return centre[None]
+    axis = data.geom_xmat[geom].reshape(3, 3)[:, 2] * model.geom_size[geom, 1]
+    return np.stack([centre - axis, centre + axis])
+
+
+def holding_pose(model: mujoco.MjModel, qpos_adr: np.ndarray, joints: np.ndarray,
+                 default_pose: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                 base_height: float, hands: np.ndarray, hand_sign: np.ndarray,
+                 half_size: tuple[float, float, float], height: float,
+                 reach: tuple[float, float], press: float = 0.06,
+                 touch: float = 0.002) -> Hold:
+    """Solve the holding pose of ``joints`` (indices into the robot's joint order, whose
+    qpos addresses are ``qpos_adr``) for a box of ``half_size`` whose centre is ``height``
+    above the base and ``reach`` (lo, hi) ahead of it. ``hands``: the hand geoms, with
+    ``hand_sign`` +1 for a left hand. The hands sink ``touch`` m into the faces (in contact);
+    ``press`` is how far in the faces are for ``Hold.press``. A ValueError if the arms cannot
+    reach the box to within 3 mm."""
+    data = mujoco.MjData(model)
+    joints = np.asarray(joints)
+    radius = model.geom_size[hands, 0]
+
+    def place(angles: np.ndarray) -> None:
+        q = np.array(default_pose, np.float64)
+        q[joints] = angles
+        data.qpos[:] = model.qpos0
+        data.qpos[0:3] = (0.0, 0.0, base_height)
+        data.qpos[3:7] = (1.0, 0.0, 0.0, 0.0)
+        data.qpos[qpos_adr] = q
+        mujoco.mj_kinematics(model, data)
+
+    def residuals(x: np.ndarray, inset: float, ahead: float | None) -> np.ndarray:
+        angles, x_box = (x[:-1], x[-1]) if ahead is None else (x, ahead)
+        place(angles)
+        out = []
+        for geom, sign, r in zip(hands, hand_sign, radius):
+            ends = _hand_ends(model, data, geom)
+            face = sign * (half_size[1] + r - inset)
+            out += [*(ends[:, 1] - face), *(ends[:, 2] - base_height - height),
+                    ends[:, 0].mean() - x_box]
+        out += list(_PULL * (angles - default_pose[joints]))
+        return np.asarray(out)
+
+    lo, hi = lower[joints], upper[joints]
+    start = np.clip(default_pose[joints], lo, hi)
+    x0 = np.append(start, np.mean(reach))
+    tight = dict(xtol=1e-12, ftol=1e-12, gtol=1e-12, diff_step=1e-6, max_nfev=5000)
+    sol = least_squares(residuals, x0, bounds=(np.append(lo, reach[0]), np.append(hi, reach[1])),
+                        args=(touch, None), **tight)
+    angles, ahead = sol.x[:-1], float(sol.x[-1])
+    n = len(joints)
+    error = float(np.abs(residuals(sol.x, touch, None)[:-n]).max())
+    if error > _MAX_ERROR:
+        raise ValueError(f"the hands cannot hold a box of half size {tuple(half_size)} "
+                         f"{height} m above the base (closest: {error * 1000:.1f} mm off)")
+    pressed = least_squares(residuals, angles, bounds=(lo, hi), args=(press, ahead), **tight).x
+    return Hold(joints=joints, angles=angles.astype(np.float32),
+                press=pressed.astype(np.float32),
+                box_offset=np.array([ahead, 0.0, height], np.float32), error=error)
