@@ -259,7 +259,26 @@ def test_zero_action_rollout(carry_env, carry_rollout):
     # standing 0.5 m from the box: the approach phase is over; carrying since the start
     np.testing.assert_array_equal(np.asarray(info.phase), [GRASP, GRASP, CARRY])
     assert "reward/approach" in last.metrics and "stage" in last.metrics
+    np.testing.assert_array_equal(last.metrics["held_start"], [0.0, 0.0, 1.0])
     signals_are_declared(carry_env, last)
+
+
+def test_held_starts_do_not_move_the_stage(carry_env, carry_rollout):
+    """A success moves the running rate (0.25 of it: alpha) after a table start and leaves
+    it, and the stage, as they were after a held start; the ending episode's success counts
+    in episode_success_from_table only after a table start."""
+    s = carry_rollout[-1]
+    for i, held in ((0, False), (2, True)):
+        one = jax.tree.map(lambda x: x[i], s)
+        info = one.info["task"].replace(succeeded=jnp.bool_(True), success_rate=jnp.float32(0.2))
+        one = one.replace(info={**one.info, "task": info})
+        cur = carry_env.next_curriculum(one, jax.random.PRNGKey(0))
+        assert int(cur["stage"]) == 0
+        assert float(cur["success_rate"]) == pytest.approx(0.2 if held else 0.4)
+        q = carry_env._quantities(one.pipeline_state)
+        m = carry_env._task_metrics(q, info, jnp.float32(1.0))
+        assert float(m["episode_success_from_table@w"]) == (0.0 if held else 1.0)
+        assert float(m["episode_max_phase_from_table@w"]) == (0.0 if held else 1.0)
 
 
 def test_phase_goals_success_and_drop_on_hand_made_states(carry_env, carry_rollout):
@@ -334,10 +353,14 @@ def test_holding_pose_by_hand(carry_env):
             assert abs(e[k, :, 0].mean() - centre[0]) < tol
     assert 0.25 <= hold.box_offset[0] <= 0.45 and hold.error < 1e-3
     lay = carry_env.config.layout
+    args = (m, ids.qpos_adr, hold.joints, np.asarray(carry_env.robot.default_pose),
+            ids.soft_lower, ids.soft_upper, carry_env.spawn_height, hands)
     with pytest.raises(ValueError, match="cannot hold a box"):
-        holding.holding_pose(m, ids.qpos_adr, hold.joints, np.asarray(carry_env.robot.default_pose),
-                             ids.soft_lower, ids.soft_upper, carry_env.spawn_height, hands,
-                             carry_env._hand_sign, lay.box_half_size, 1.0, lay.hold_reach)
+        holding.holding_pose(*args, carry_env._hand_sign, lay.box_half_size, 1.0, lay.hold_reach)
+    with pytest.raises(ValueError, match="one left and one right hand"):
+        holding.holding_pose(*args, np.ones(2), lay.box_half_size, 0.22, lay.hold_reach)
+    with pytest.raises(ValueError, match="needs lo < hi"):
+        holding.holding_pose(*args, carry_env._hand_sign, lay.box_half_size, 0.22, (0.4, 0.4))
 
 
 def test_object_helpers():

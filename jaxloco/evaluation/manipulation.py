@@ -128,7 +128,9 @@ def format_table(report: dict[str, Any]) -> str:
             + " ".join(f"{n:>10}" for n in names) + f" {'t-outs':>8}")
     lines = [head, "-" * len(head)]
     rows = [(f"{r['range'][0]:.2f}-{r['range'][1]:.2f}", r) for r in report["per_bin"]]
-    for label, r in rows + [("all", report["overall"])]:
+    starts = [(k.replace("_", " "), report[k]) for k in ("table_start", "held_start")
+              if k in report]
+    for label, r in rows + [("all", report["overall"])] + starts:
         if not r["episodes"]:
             lines.append(f"{label:>11} | {0:8d}")
             continue
@@ -137,12 +139,9 @@ def format_table(report: dict[str, Any]) -> str:
                      f"{(f'{t:.1f}' if t is not None else '-'):>8} "
                      + " ".join(f"{r[f + '_rate']:10.1%}" for f in failures)
                      + f" {r['timeout_rate']:8.1%}")
-    for kind in ("held_start", "table_start"):
-        r = report.get(kind)
-        if r and r["episodes"]:
-            lines.append(f"{kind.replace('_', ' '):>11} | {r['episodes']:8d} "
-                         f"{r['success_rate']:8.1%}")
-    reached = report["overall"].get("reached", {})
-    if reached:
-        lines += ["", "phase reached: " + ", ".join(f"{k} {v:.0%}" for k, v in reached.items())]
+    for label, r in [("", report["overall"])] + [(f" ({k}s)", r) for k, r in starts]:
+        reached = r.get("reached", {})
+        if reached:
+            lines += ([""] if not label else []) + [
+                f"phase reached{label}: " + ", ".join(f"{k} {v:.0%}" for k, v in reached.items())]
     return "\n".join(lines)

@@ -37,6 +37,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+from brax.envs.base import State
 from flax import struct
 from mujoco import mjx
 
@@ -184,7 +185,8 @@ class CarryTask(ManipulationTask):
                     "hands_contact", "object_height_gain", "object_xy", "target_xy",
                     "object_pos", "target_pos", "object_lin_vel", "dropped")
     TASK_METRICS = ("box_to_target", "held_start", "episode_success_from_table",
-                    "episode_success_from_table@w")
+                    "episode_success_from_table@w", "episode_max_phase_from_table",
+                    "episode_max_phase_from_table@w")
     FAILURES = ("dropped", "fell", "into_table")
     BIN = ("box_mass", "box kg", (1.0, 2.75, 4.5, 6.25, 8.0))
 
@@ -197,9 +199,12 @@ class CarryTask(ManipulationTask):
         self._check_rewards()
         self.hold = self._holding_pose()
 
-    def _holding_pose(self) -> holding.Hold:
-        """The arms' pose with the box in both hands (for the starts with the box held)."""
+    def _holding_pose(self) -> holding.Hold | None:
+        """The arms' pose with the box in both hands (for the starts with the box held; None
+        when no stage has any)."""
         lay, robot = self.config.layout, self.robot
+        if max(lay.held_share.easy[1], lay.held_share.full[1]) <= 0.0:
+            return None
         if "arms" not in robot.groups:
             raise ValueError(f"robot {robot.name} has no 'arms' joint group to hold the box with")
         arms = np.array([robot.joint_names.index(j) for j in robot.groups["arms"]])
@@ -230,18 +235,21 @@ class CarryTask(ManipulationTask):
         base_xy = data.qpos[:2]
         distance = self._draw(keys[0], lay.box_distance, d)
         box_xy = base_xy + distance * heading + self._draw(keys[1], lay.box_lateral, d) * left
-        # A held start: the box in both hands (the arms in the holding pose), the robot a step
-        # back, until the box's front face is 5 cm short of the pick table's near edge.
-        held = jax.random.uniform(keys[10]) < curriculum.lerp_range(
-            lay.held_share.easy, lay.held_share.full, d)[1]
-        hx = lay.box_half_size[0]
-        edge = distance - hx - 0.05
-        back = jnp.maximum(0.0, self.hold.box_offset[0] + hx + 0.05 - edge)
-        base_xy = jnp.where(held, base_xy - back * heading, base_xy)
         top = self._draw(keys[2], lay.table_height, d)
         # The box lies 5 cm in from the table's near edge.
         inset = lay.table_half_xy[0] - lay.box_half_size[0] - 0.05
         table_xy = box_xy + inset * heading
+        # A held start: the box in both hands (the arms in the holding pose); the robot steps
+        # back where the held box's front face would come within 5 cm of the pick table's
+        # near edge (``distance + inset - table_half_x`` ahead of the robot).
+        held = jnp.zeros((), bool)
+        if self.hold is not None:
+            held = jax.random.uniform(keys[10]) < curriculum.lerp_range(
+                lay.held_share.easy, lay.held_share.full, d)[1]
+            front = self.hold.box_offset[0] + lay.box_half_size[0]
+            edge = distance + inset - lay.table_half_xy[0]
+            back = jnp.maximum(0.0, front + 0.05 - edge)
+            base_xy = jnp.where(held, base_xy - back * heading, base_xy)
         bearing = self._draw(keys[3], lay.target_bearing, d) * jnp.where(
             jax.random.bernoulli(keys[4]), 1.0, -1.0)
         direction = jmath.rotate_z(jnp.concatenate([heading, jnp.zeros(1)]), bearing)[:2]
@@ -262,13 +270,15 @@ class CarryTask(ManipulationTask):
         target_top = jnp.where(on_floor, 0.0, self._draw(keys[7], lay.table_height, d))
         half_z = lay.box_half_size[2]
         qpos = data.qpos.at[0:2].set(base_xy)
-        arms = self.ids.qpos_adr[self.hold.joints]
-        qpos = qpos.at[arms].set(jnp.where(held, jnp.asarray(self.hold.angles), qpos[arms]))
-        in_hands = jnp.concatenate([base_xy + self.hold.box_offset[0] * heading,
-                                    (qpos[2] + self.hold.box_offset[2])[None]])
         a = self.box.qpos_adr
-        qpos = qpos.at[a:a + 3].set(jnp.where(
-            held, in_hands, jnp.concatenate([box_xy, (top + half_z)[None]])))
+        box_pos = jnp.concatenate([box_xy, (top + half_z)[None]])
+        if self.hold is not None:
+            arms = self.ids.qpos_adr[self.hold.joints]
+            qpos = qpos.at[arms].set(jnp.where(held, jnp.asarray(self.hold.angles), qpos[arms]))
+            in_hands = jnp.concatenate([base_xy + self.hold.box_offset[0] * heading,
+                                        (qpos[2] + self.hold.box_offset[2])[None]])
+            box_pos = jnp.where(held, in_hands, box_pos)
+        qpos = qpos.at[a:a + 3].set(box_pos)
         quat = jmath.yaw_quat(yaw)
         qpos = qpos.at[a + 3:a + 7].set(quat)
         mocap_pos = data.mocap_pos.at[self._table_mocap].set(obj.fixture_mocap_pos(table_xy, top))
@@ -364,6 +374,16 @@ class CarryTask(ManipulationTask):
             dropped=jnp.zeros((), bool), success_time=-jnp.ones(()), held=scene["held"])
         return info, self._observe(q, info, sim, sim.last_action, noise_key=None)
 
+    def next_curriculum(self, state: State, rng: jax.Array) -> dict[str, jax.Array]:
+        """The stage rule on the episodes that started with the box on the table: one that
+        started with it in hand leaves the stage and the running rate as they were (it is the
+        easier part of the task, and would move envs up without the rest)."""
+        cur = super().next_curriculum(state, rng)
+        info = state.info["task"]
+        cur["stage"] = jnp.where(info.held, info.stage, cur["stage"])
+        cur["success_rate"] = jnp.where(info.held, info.success_rate, cur["success_rate"])
+        return cur
+
     def _done(self, q: dict[str, jax.Array], info: CarryInfo) -> jax.Array:
         return self._placed(q, info) & (info.phase == PLACE)
 
@@ -452,12 +472,16 @@ class CarryTask(ManipulationTask):
     def _task_metrics(self, q: dict[str, jax.Array], info: CarryInfo, ended: jax.Array
                       ) -> dict[str, jax.Array]:
         """The box's distance to the target; the share of envs in a held start; the success
-        of the episodes that ended this iteration having started with the box on the table
-        (the whole task: ``episode_success`` counts the held starts too)."""
+        and furthest phase of the episodes that ended this iteration having started with the
+        box on the table (the whole task: ``episode_success`` and ``episode_max_phase`` count
+        the held starts too, which start in the carry phase)."""
+        table = jnp.where(info.held, 0.0, ended)
         return {"box_to_target": jnp.linalg.norm(q["box_pos"][:2] - info.target[:2]),
                 "held_start": info.held.astype(jnp.float32),
                 "episode_success_from_table": info.succeeded.astype(jnp.float32),
-                "episode_success_from_table@w": jnp.where(info.held, 0.0, ended)}
+                "episode_success_from_table@w": table,
+                "episode_max_phase_from_table": info.max_phase.astype(jnp.float32),
+                "episode_max_phase_from_table@w": table}
 
     def export_meta(self) -> dict[str, Any]:
         lay = self.config.layout

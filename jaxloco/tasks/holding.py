@@ -38,7 +38,7 @@ class Hold:
     box_offset: np.ndarray
     """[3] the box centre in the base frame (base level at its spawn height), m."""
     error: float
-    """Largest residual of the solve, m."""
+    """Largest residual of the solve (both poses), m."""
 
     def action(self, default_pose: np.ndarray, action_scale: float,
                num_joints: int) -> np.ndarray:
@@ -49,10 +49,13 @@ class Hold:
         return a
 
 
+_SHAPES = (int(mujoco.mjtGeom.mjGEOM_CAPSULE), int(mujoco.mjtGeom.mjGEOM_SPHERE))
+
+
 def _hand_ends(model: mujoco.MjModel, data: mujoco.MjData, geom: int) -> np.ndarray:
     """[E, 3] the end points of a capsule's axis, or a sphere's centre, in the world."""
     centre = data.geom_xpos[geom]
-    if model.geom_type[geom] != mujoco.mjtGeom.mjGEOM_CAPSULE:
+    if model.geom_type[geom] == mujoco.mjtGeom.mjGEOM_SPHERE:
         return centre[None]
     axis = data.geom_xmat[geom].reshape(3, 3)[:, 2] * model.geom_size[geom, 1]
     return np.stack([centre - axis, centre + axis])
@@ -70,6 +73,15 @@ def holding_pose(model: mujoco.MjModel, qpos_adr: np.ndarray, joints: np.ndarray
     ``hand_sign`` +1 for a left hand. The hands sink ``touch`` m into the faces (in contact);
     ``press`` is how far in the faces are for ``Hold.press``. A ValueError if the arms cannot
     reach the box to within 3 mm."""
+    if sorted(np.asarray(hand_sign).tolist()) != [-1.0, 1.0]:
+        raise ValueError(f"holding a box needs one left and one right hand shape, not signs "
+                         f"{list(hand_sign)} (a hand's side is read from 'left' in its name)")
+    for g in hands:
+        if int(model.geom_type[g]) not in _SHAPES:
+            raise ValueError(f"hand shape {model.geom(g).name}: holding needs a capsule or a "
+                             "sphere")
+    if not reach[0] < reach[1]:
+        raise ValueError(f"hold reach {tuple(reach)}: needs lo < hi")
     data = mujoco.MjData(model)
     joints = np.asarray(joints)
     radius = model.geom_size[hands, 0]
@@ -104,10 +116,13 @@ def holding_pose(model: mujoco.MjModel, qpos_adr: np.ndarray, joints: np.ndarray
     angles, ahead = sol.x[:-1], float(sol.x[-1])
     n = len(joints)
     error = float(np.abs(residuals(sol.x, touch, None)[:-n]).max())
-    if error > _MAX_ERROR:
-        raise ValueError(f"the hands cannot hold a box of half size {tuple(half_size)} "
-                         f"{height} m above the base (closest: {error * 1000:.1f} mm off)")
     pressed = least_squares(residuals, angles, bounds=(lo, hi), args=(press, ahead), **tight).x
+    error_pressed = float(np.abs(residuals(pressed, press, ahead)[:-n]).max())
+    if max(error, error_pressed) > _MAX_ERROR:
+        raise ValueError(f"the hands cannot hold a box of half size {tuple(half_size)} "
+                         f"{height} m above the base, pressed {press} m in (closest: "
+                         f"{max(error, error_pressed) * 1000:.1f} mm off)")
     return Hold(joints=joints, angles=angles.astype(np.float32),
                 press=pressed.astype(np.float32),
-                box_offset=np.array([ahead, 0.0, height], np.float32), error=error)
+                box_offset=np.array([ahead, 0.0, height], np.float32),
+                error=max(error, error_pressed))
