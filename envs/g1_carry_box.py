@@ -5,9 +5,9 @@ The box is 0.3 x 0.3 x 0.2 m, U(1, 8) kg, on a 0.7-0.9 m table 1-2 m ahead at th
 stage; each env starts at stage 0 (a light box within reach, a target beside the table; half
 of those episodes start with the box in hand) and moves up by its running success rate in
 the episodes that start with the box on the table. The G1 grasps with Menagerie's hand
-capsules (``g1.xml`` has no fingers): the ``hands`` collider set is on. The locomotion-quality terms
-are the G1 velocity table's. Per-episode randomisation as on g1_rough, with gentler pushes
-(a robot holding a box). Whole-body policy, all 29 joints; the critic sees the box's
+capsules (``g1.xml`` has no fingers): the ``hands`` collider set is on. The
+locomotion-quality terms are the G1 velocity table's. Per-episode randomisation as on
+g1_rough, with gentler pushes (a robot holding a box). Whole-body policy, all 29 joints; the critic sees the box's
 velocity, mass and friction.
 """
 

@@ -55,7 +55,7 @@ _SHAPES = (int(mujoco.mjtGeom.mjGEOM_CAPSULE), int(mujoco.mjtGeom.mjGEOM_SPHERE)
 def _hand_ends(model: mujoco.MjModel, data: mujoco.MjData, geom: int) -> np.ndarray:
     """[E, 3] the end points of a capsule's axis, or a sphere's centre, in the world."""
     centre = data.geom_xpos[geom]
-    if model.geom_type[geom] == mujoco.mjtGeom.mjGEOM_SPHERE:
+    if int(model.geom_type[geom]) == int(mujoco.mjtGeom.mjGEOM_SPHERE):
         return centre[None]
     axis = data.geom_xmat[geom].reshape(3, 3)[:, 2] * model.geom_size[geom, 1]
     return np.stack([centre - axis, centre + axis])
