@@ -7,8 +7,8 @@ of those episodes start with the box in hand) and moves up by its running succes
 the episodes that start with the box on the table. The G1 grasps with Menagerie's hand
 capsules (``g1.xml`` has no fingers): the ``hands`` collider set is on. The
 locomotion-quality terms are the G1 velocity table's. Per-episode randomisation as on
-g1_rough, with gentler pushes (a robot holding a box). Whole-body policy, all 29 joints; the critic sees the box's
-velocity, mass and friction.
+g1_rough, with gentler pushes (a robot holding a box). Whole-body policy, all 29 joints;
+the critic sees the box's velocity, mass and friction.
 """
 
 from __future__ import annotations
