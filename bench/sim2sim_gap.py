@@ -36,6 +36,11 @@ collision shape colliding unless "colliders" says otherwise):
                     training model's self-collision pairs go too, and a torso on the ground
                     is no longer seen, see ``sim2sim.collide_only``);
   A+B...            several of them together; "all" is all six.
+A probe, which is no training setting (not in "all"):
+  big_foot_spheres  every colliding sphere of the foot bodies (the G1's 5 mm heel and toe
+                    spheres) gets a 2 cm radius, its centre raised by the difference so that
+                    its lowest point stays: whether a small sphere's contact with a height
+                    field is what fails (the training model keeps the stock spheres).
 The training model is the one the policy file records (``meta.physics``; a file exported
 before it had none: the task's defaults), then ``--train-set``. Each row has the overall
 and per-command linear and yaw-rate errors and falls, and, with
@@ -56,6 +61,9 @@ from jaxloco.running.rundir import write_json  # noqa: E402  (after the path)
 
 PARTS = ("integrator", "solver", "joint_friction", "self_collision", "foot_friction",
          "colliders")
+PROBES = ("big_foot_spheres",)
+BIG_FOOT_SPHERE = 0.02
+"""The big_foot_spheres probe's radius, m."""
 VARIANTS = ("stock", *PARTS, "integrator+joint_friction+self_collision", "all")
 DEFAULT_COMMANDS = ((1.0, 0.5, 0.0), (1.0, 0.0, 0.0), (0.5, -0.5, 0.5), (0.0, 0.0, 0.0))
 
@@ -64,10 +72,10 @@ def parts_of(variant: str, flag: str = "--variants") -> tuple[str, ...]:
     """The settings a variant takes from the training model; SystemExit on an unknown one
     (naming the command-line ``flag`` it came from)."""
     parts = {"stock": (), "all": PARTS}.get(variant, tuple(variant.split("+")))
-    bad = [p for p in parts if p not in PARTS]
+    bad = [p for p in parts if p not in PARTS + PROBES]
     if bad:
         raise SystemExit(f"error: {flag} {variant}: unknown {bad}; the parts are "
-                         f"{', '.join(PARTS)} (joined by '+'), or stock, all")
+                         f"{', '.join(PARTS + PROBES)} (joined by '+'), or stock, all")
     return parts
 
 
@@ -127,8 +135,29 @@ def scene(policy, variant: str, train_overrides: tuple[str, ...] = (), terrain=N
         physics = training_config(policy.meta["env"], recorded_physics(policy),
                                   tuple(train_overrides)).physics
         collide_only(spec, get_robot(policy.meta["robot"]), tuple(physics.colliders))
+    if "big_foot_spheres" in parts:
+        big_foot_spheres(spec, get_robot(policy.meta["robot"]).foot_bodies)
     return with_training(native_model(policy.meta["robot"], terrain, spec, box_tiles), policy,
                          parts, train_overrides)
+
+
+def big_foot_spheres(spec, foot_bodies: tuple[str, ...], radius: float = BIG_FOOT_SPHERE) -> int:
+    """The big_foot_spheres probe on a stock spec, in place: each colliding sphere of the
+    foot bodies gets ``radius``, its centre raised (in the body's frame) so that its lowest
+    point stays. Returns how many it changed (a SystemExit if none)."""
+    import mujoco
+
+    changed = 0
+    for body in foot_bodies:
+        for geom in spec.body(body).geoms:
+            if geom.type != mujoco.mjtGeom.mjGEOM_SPHERE or not (geom.contype or geom.conaffinity):
+                continue
+            geom.pos = [geom.pos[0], geom.pos[1], geom.pos[2] + radius - geom.size[0]]
+            geom.size = [radius, 0.0, 0.0]
+            changed += 1
+    if not changed:
+        raise SystemExit("error: big_foot_spheres: the feet have no colliding spheres")
+    return changed
 
 
 def with_training(model, policy, parts: tuple[str, ...], train_overrides: tuple[str, ...] = ()):
@@ -224,7 +253,7 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS),
-                        help=f"stock, all, or {', '.join(PARTS)} joined by '+'")
+                        help=f"stock, all, or {', '.join(PARTS + PROBES)} joined by '+'")
     parser.add_argument("--mjx", type=Path, help="eval.py JSON of the same policy in MJX")
     parser.add_argument("--jobs", type=int, default=2, help="variants run in parallel")
     parser.add_argument("--train-set", nargs="+", default=[], metavar="FIELD=VALUE",

@@ -340,6 +340,8 @@ def test_gap_bench_colliders_variant_on_the_training_terrain():
     "colliders" leaves the training model's shapes (here the feet) as the robot's only
     colliding ones, with the terrain and not with each other, and evaluate_native runs its
     tiles in that scene."""
+    import mujoco
+
     from bench.sim2sim_gap import policy_config, scene
     from jaxloco.deployment.numpy_policy import NumpyPolicy
     from jaxloco.robots import get_robot
@@ -363,6 +365,14 @@ def test_gap_bench_colliders_variant_on_the_training_terrain():
     assert np.sum(stock.geom_friction[feet, 0] == 0.6) == 8  # the stock G1's foot spheres
     np.testing.assert_array_equal(gripped.geom_friction[feet, 0], 1.0)  # the training model's
     np.testing.assert_array_equal(gripped.geom_friction[~feet], stock.geom_friction[~feet])
+    # the big_foot_spheres probe: the 8 foot spheres 2 cm, their lowest points where they were
+    big = scene(policy, "big_foot_spheres", terrain=terrain)
+    spheres = feet & (stock.geom_type == mujoco.mjtGeom.mjGEOM_SPHERE)
+    assert spheres.sum() == 8
+    np.testing.assert_allclose(big.geom_size[spheres, 0], 0.02)
+    np.testing.assert_allclose(big.geom_pos[spheres, 2] - big.geom_size[spheres, 0],
+                               stock.geom_pos[spheres, 2] - stock.geom_size[spheres, 0])
+    np.testing.assert_array_equal(big.geom_size[~spheres], stock.geom_size[~spheres])
     report = evaluate_native(policy, np.array([[0.5, 0.0, 0.0]]), 2, episode_s=0.1,
                              model=own, terrain=terrain, levels=[9],
                              terrain_types=["pyramid_slope"])
