@@ -1,7 +1,8 @@
 """Loco-manipulation machinery and g1_carry_box: the stage curriculum's rule, phase
-transitions, the new reward terms and phase gating by hand, the scene a reset draws, the
-object observation in the base frame by hand, phase goals and success/drop on hand-made
-states, and a short zero-action rollout."""
+transitions, the new reward terms and phase gating by hand, the episode summary by hand, the
+scene a reset draws (a start with the box in hand included), the object observation in the
+base frame by hand, the holding pose against the box's faces, phase goals and success/drop
+on hand-made states, held starts left out of the stage rule, and a short rollout."""
 
 import dataclasses
 import math
