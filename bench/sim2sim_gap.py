@@ -11,7 +11,9 @@ out. Native MuJoCo on the CPU, no JAX in the loop.
 On a terrain task, --levels / --terrain-types run every variant on the task's height field
 (placed as ``eval.py --backend mujoco --levels`` places them: the same tiles, and the same
 starts at the same --seed, whose default here is 1 and there 0), and each row adds the
-success (no fall) per terrain type and level.
+success (no fall) per terrain type and level. --boxes runs them on the stairs and boxes
+tiles built from boxes instead (as ``eval.py --scene boxes``: every such tile at every level
+built, episodes on those types only).
 
 (results/g1_flat-h100/sim2sim_gap.json is the flat run on the first g1_flat policy, git show
 e4ee531:policies/g1_flat.npz, with --mjx results/g1_flat-h100/eval.json, from before the
@@ -210,16 +212,20 @@ def run_variant(job: dict) -> dict:
 
     from jaxloco.deployment.numpy_policy import NumpyPolicy
     from jaxloco.evaluation.sim2sim import evaluate_native
+    from jaxloco.evaluation.tiles import box_tiles
     from jaxloco.sim import terrain as T
 
     policy = NumpyPolicy.load(job["policy"])
     config = policy_config(policy)
-    on_tiles = job["levels"] is not None or job["terrain_types"] is not None
+    on_tiles = job["levels"] is not None or job["terrain_types"] is not None or job["boxes"]
     terrain = T.of_config(config) if on_tiles else None
-    model = scene(policy, job["variant"], job["train_set"], terrain)
+    types, tiles = job["terrain_types"], None
+    if job["boxes"]:
+        types, tiles = box_tiles(terrain, job["levels"], types)
+    model = scene(policy, job["variant"], job["train_set"], terrain, tiles)
     report = evaluate_native(policy, np.asarray(job["commands"]), job["episodes"],
                              job["seconds"], seed=job["seed"], model=model, terrain=terrain,
-                             levels=job["levels"], terrain_types=job["terrain_types"],
+                             levels=job["levels"], terrain_types=types,
                              pos_xy=config.reset.pos_xy)
     return {"variant": job["variant"], "timestep": float(model.opt.timestep),
             "integrator": int(model.opt.integrator), "iterations": int(model.opt.iterations),
@@ -265,6 +271,9 @@ def main() -> int:
     parser.add_argument("--terrain-types", nargs="+", default=None, metavar="TYPE",
                         help="terrain task: run on these sub-terrains (default with --levels: "
                         "all)")
+    parser.add_argument("--boxes", action="store_true",
+                        help="terrain task: the stairs and boxes tiles built from boxes, as "
+                        "eval.py --scene boxes")
     parser.add_argument("--out", type=Path, help="also write the JSON here")
     args = parser.parse_args()
     if not Path(args.policy).is_file():
@@ -277,9 +286,18 @@ def main() -> int:
     from jaxloco.deployment.numpy_policy import NumpyPolicy
 
     meta = NumpyPolicy.load(args.policy).meta  # the workers load their own copy
-    if (args.levels or args.terrain_types) and not meta.get("terrain"):
-        raise SystemExit(f"error: --levels / --terrain-types: {args.policy} was trained on a "
-                         f"flat task ({meta['env']})")
+    if (args.levels or args.terrain_types or args.boxes) and not meta.get("terrain"):
+        raise SystemExit(f"error: --levels / --terrain-types / --boxes: {args.policy} was "
+                         f"trained on a flat task ({meta['env']})")
+    if args.boxes:  # refuse a type boxes cannot build (or a level outside the grid) here
+        from jaxloco.evaluation.tiles import TileSelectionError, box_tiles
+        from jaxloco.sim import terrain as T
+
+        try:
+            box_tiles(T.of_config(policy_config(NumpyPolicy.load(args.policy))), args.levels,
+                      args.terrain_types)
+        except TileSelectionError as err:
+            raise SystemExit(f"error: --boxes: {err}")
     commands = DEFAULT_COMMANDS if not args.command else args.command
     if args.grid:
         import envs  # noqa: F401  (registers the task definitions)
@@ -292,7 +310,7 @@ def main() -> int:
     jobs = [{"policy": args.policy, "variant": v, "commands": commands,
              "episodes": args.episodes, "seconds": args.seconds, "seed": args.seed,
              "train_set": tuple(args.train_set), "levels": args.levels,
-             "terrain_types": args.terrain_types} for v in args.variants]
+             "terrain_types": args.terrain_types, "boxes": args.boxes} for v in args.variants]
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         rows = list(pool.map(run_variant, jobs))
     stock = next((r for r in rows if r["variant"] == "stock"), None)
@@ -312,6 +330,8 @@ def main() -> int:
               "train_physics": meta.get("physics") or "the task's defaults",
               "train_set": args.train_set, "commands": commands, "episodes": args.episodes,
               "seed": args.seed, "levels": args.levels, "terrain_types": args.terrain_types,
+              "scene": ("boxes" if args.boxes else "height field"
+                        if args.levels or args.terrain_types else "floor"),
               "device": "cpu (native MuJoCo)", "rows": rows}
     write_json(args.out, result, indent=1)
     return 0
