@@ -7,8 +7,8 @@ The solve holds the base level at the robot's spawn height and every other joint
 default pose. Each hand shape (a capsule along its local z, or a sphere) is to lie on its
 face's plane (the left hand on the box's left face, by the sign of the hand's name), at the
 box centre's height, centred on the face front to back; the box centre is at a fixed height
-above the base and at the distance ahead that the arms reach best. The angles are kept near
-the default pose by a small weight, within the soft joint limits.
+above the base, and its distance ahead is a variable of the fit, within a given range. The
+angles are kept near the default pose by a small weight, within the soft joint limits.
 """
 
 from __future__ import annotations
