@@ -44,7 +44,7 @@ from mujoco import mjx
 from jaxloco import math as jmath
 from jaxloco.sim import objects as obj
 from jaxloco.sim.env import SimInfo
-from jaxloco.tasks import curriculum, holding
+from jaxloco.tasks import holding
 from jaxloco.tasks.manipulation import (LOCOMOTION_TERMS, ManipulationConfig,  # noqa: F401
                                         ManipulationTask, Span, StageConfig, locomotion_terms)
 from jaxloco.tasks.rewards import Term
@@ -207,7 +207,7 @@ class CarryTask(ManipulationTask):
             return None
         if "arms" not in robot.groups:
             raise ValueError(f"robot {robot.name} has no 'arms' joint group to hold the box with")
-        arms = np.array([robot.joint_names.index(j) for j in robot.groups["arms"]])
+        arms = np.flatnonzero(robot.group_mask("arms"))
         return holding.holding_pose(
             self.mj_model, self.ids.qpos_adr, arms, np.asarray(robot.default_pose),
             self.ids.soft_lower, self.ids.soft_upper, self.spawn_height, self._hands,
@@ -244,8 +244,7 @@ class CarryTask(ManipulationTask):
         # near edge (``distance + inset - table_half_x`` ahead of the robot).
         held = jnp.zeros((), bool)
         if self.hold is not None:
-            held = jax.random.uniform(keys[10]) < curriculum.lerp_range(
-                lay.held_share.easy, lay.held_share.full, d)[1]
+            held = self._chance(keys[10], lay.held_share, d)
             front = self.hold.box_offset[0] + lay.box_half_size[0]
             edge = distance + inset - lay.table_half_xy[0]
             back = jnp.maximum(0.0, front + 0.05 - edge)
@@ -259,9 +258,7 @@ class CarryTask(ManipulationTask):
         # reach than picking it up.
         target_yaw = yaw + bearing
         target_table = target_xy + inset * direction
-        floor_share = curriculum.lerp_range(lay.target_floor_share.easy,
-                                            lay.target_floor_share.full, d)[1]
-        on_floor = jax.random.uniform(keys[6]) < floor_share
+        on_floor = self._chance(keys[6], lay.target_floor_share, d)
         # A target table that would stand within 0.3 m of the robot's start moves 1.5 m
         # further out (a floor target can be walked on).
         covers = self._in_footprint(base_xy, target_table, target_yaw, 0.3) & ~on_floor

@@ -19,6 +19,8 @@ import mujoco
 import numpy as np
 from scipy.optimize import least_squares
 
+from jaxloco.sim.robot import support_spheres
+
 _PULL = 0.005
 """Weight of (angle - default) in the residuals, m per rad: picks one pose among many."""
 _MAX_ERROR = 0.003
@@ -53,12 +55,10 @@ _SHAPES = (int(mujoco.mjtGeom.mjGEOM_CAPSULE), int(mujoco.mjtGeom.mjGEOM_SPHERE)
 
 
 def _hand_ends(model: mujoco.MjModel, data: mujoco.MjData, geom: int) -> np.ndarray:
-    """[E, 3] the end points of a capsule's axis, or a sphere's centre, in the world."""
-    centre = data.geom_xpos[geom]
-    if int(model.geom_type[geom]) == int(mujoco.mjtGeom.mjGEOM_SPHERE):
-        return centre[None]
-    axis = data.geom_xmat[geom].reshape(3, 3)[:, 2] * model.geom_size[geom, 1]
-    return np.stack([centre - axis, centre + axis])
+    """[E, 3] the end points of a capsule's axis, or a sphere's centre, in the world (its
+    ``support_spheres``)."""
+    local, _ = support_spheres(int(model.geom_type[geom]), model.geom_size[geom])
+    return data.geom_xpos[geom] + local @ data.geom_xmat[geom].reshape(3, 3).T
 
 
 def holding_pose(model: mujoco.MjModel, qpos_adr: np.ndarray, joints: np.ndarray,

@@ -172,6 +172,12 @@ class ManipulationTask(RobotEnv):
         lo, hi = curriculum.lerp_range(span.easy, span.full, difficulty)
         return jax.random.uniform(rng, (), minval=lo, maxval=hi)
 
+    def _chance(self, rng: jax.Array, span: Span, difficulty: jax.Array) -> jax.Array:
+        """[] bool, true with the probability of ``span``'s upper end at ``difficulty`` (a
+        share that widens with the stage; its lower end is not used)."""
+        return jax.random.uniform(rng) < curriculum.lerp_range(span.easy, span.full,
+                                                               difficulty)[1]
+
     def initial_curriculum(self, rng: jax.Array) -> dict[str, jax.Array]:
         k_base, k_stage = jax.random.split(rng)
         top = min(self.config.stages.max_init_stage, self.config.stages.num_stages - 1)
