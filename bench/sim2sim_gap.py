@@ -212,20 +212,17 @@ def run_variant(job: dict) -> dict:
 
     from jaxloco.deployment.numpy_policy import NumpyPolicy
     from jaxloco.evaluation.sim2sim import evaluate_native
-    from jaxloco.evaluation.tiles import box_tiles
     from jaxloco.sim import terrain as T
 
     policy = NumpyPolicy.load(job["policy"])
     config = policy_config(policy)
-    on_tiles = job["levels"] is not None or job["terrain_types"] is not None or job["boxes"]
+    tiles = job["box_tiles"]
+    on_tiles = job["levels"] is not None or job["terrain_types"] is not None or bool(tiles)
     terrain = T.of_config(config) if on_tiles else None
-    types, tiles = job["terrain_types"], None
-    if job["boxes"]:
-        types, tiles = box_tiles(terrain, job["levels"], types)
     model = scene(policy, job["variant"], job["train_set"], terrain, tiles)
     report = evaluate_native(policy, np.asarray(job["commands"]), job["episodes"],
                              job["seconds"], seed=job["seed"], model=model, terrain=terrain,
-                             levels=job["levels"], terrain_types=types,
+                             levels=job["levels"], terrain_types=job["terrain_types"],
                              pos_xy=config.reset.pos_xy)
     return {"variant": job["variant"], "timestep": float(model.opt.timestep),
             "integrator": int(model.opt.integrator), "iterations": int(model.opt.iterations),
@@ -285,17 +282,19 @@ def main() -> int:
         raise SystemExit(f"error: --mjx {args.mjx} is not an eval.py report of a velocity task")
     from jaxloco.deployment.numpy_policy import NumpyPolicy
 
-    meta = NumpyPolicy.load(args.policy).meta  # the workers load their own copy
+    policy = NumpyPolicy.load(args.policy)  # the workers load their own copy
+    meta = policy.meta
     if (args.levels or args.terrain_types or args.boxes) and not meta.get("terrain"):
         raise SystemExit(f"error: --levels / --terrain-types / --boxes: {args.policy} was "
                          f"trained on a flat task ({meta['env']})")
-    if args.boxes:  # refuse a type boxes cannot build (or a level outside the grid) here
+    types, tiles = args.terrain_types, None
+    if args.boxes:  # the tiles to build and the types to place on, once for every variant
         from jaxloco.evaluation.tiles import TileSelectionError, box_tiles
         from jaxloco.sim import terrain as T
 
         try:
-            box_tiles(T.of_config(policy_config(NumpyPolicy.load(args.policy))), args.levels,
-                      args.terrain_types)
+            types, tiles = box_tiles(T.of_config(policy_config(policy)), args.levels,
+                                     args.terrain_types)
         except TileSelectionError as err:
             raise SystemExit(f"error: --boxes: {err}")
     commands = DEFAULT_COMMANDS if not args.command else args.command
@@ -310,7 +309,7 @@ def main() -> int:
     jobs = [{"policy": args.policy, "variant": v, "commands": commands,
              "episodes": args.episodes, "seconds": args.seconds, "seed": args.seed,
              "train_set": tuple(args.train_set), "levels": args.levels,
-             "terrain_types": args.terrain_types, "boxes": args.boxes} for v in args.variants]
+             "terrain_types": types, "box_tiles": tiles} for v in args.variants]
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         rows = list(pool.map(run_variant, jobs))
     stock = next((r for r in rows if r["variant"] == "stock"), None)

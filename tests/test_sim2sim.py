@@ -380,9 +380,11 @@ def test_gap_bench_colliders_variant_on_the_training_terrain():
     assert report["per_level"][0]["level"] == 9
     # --boxes: a variant's episodes on the tiles built from boxes (the probe's spheres there)
     from bench.sim2sim_gap import run_variant
+    from jaxloco.evaluation.tiles import box_tiles
 
+    types, tiles = box_tiles(terrain, [9], ["boxes"])
     row = run_variant({"policy": "policies/g1_rough.npz", "variant": "big_foot_spheres",
                        "commands": [(0.5, 0.0, 0.0)], "episodes": 1, "seconds": 0.1,
-                       "seed": 1, "train_set": (), "levels": [9], "terrain_types": ["boxes"],
-                       "boxes": True})
+                       "seed": 1, "train_set": (), "levels": [9], "terrain_types": types,
+                       "box_tiles": tiles})
     assert set(row["per_terrain_type"]) == {"boxes"} and row["overall"]["episodes"] == 1
