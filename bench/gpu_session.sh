@@ -16,6 +16,11 @@ start=$(date +%s); budget=${BUDGET:-560}; task=${TASK:-h1_flat}
 left() { echo $(( start + budget - $(date +%s) )); }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > $OUT/gpu.txt
 export JAX_DEFAULT_MATMUL_PRECISION=${PRECISION:-default}  # the networks only: physics is fp32
+# The compile cache lives in the checkout, whose ignored files a warm device machine keeps
+# between calls: with the default one (under the home folder) a resume on the same warm H200
+# compiled for 323 s again (the first call: 345 s); on a CPU a cached resume compiles in a
+# quarter of the time.
+export JAXLOCO_COMPILATION_CACHE=${JAXLOCO_COMPILATION_CACHE:-$PWD/.jaxcache}
 if [ -n "${BENCH:-}" ]; then
   timeout ${BENCH_S:-300} python3 bench/throughput.py --env ${BENCH_ENVS:-$task} \
     --num-envs $BENCH --train-envs ${TRAIN_ENVS:-8192} --train-calls 2 \

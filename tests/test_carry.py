@@ -2,7 +2,8 @@
 transitions, the new reward terms and phase gating by hand, the episode summary by hand, the
 scene a reset draws (a start with the box in hand included), the object observation in the
 base frame by hand, the holding pose against the box's faces, phase goals and success/drop
-on hand-made states, held starts left out of the stage rule, and a short rollout."""
+on hand-made states, held starts left out of the stage rule and begun with the hold action, a
+fall with the box lifted paying the drop's penalty, and a short rollout."""
 
 import dataclasses
 import math
@@ -280,6 +281,44 @@ def test_held_starts_do_not_move_the_stage(carry_env, carry_rollout):
         m = carry_env._task_metrics(q, info, jnp.float32(1.0))
         assert float(m["episode_success_from_table@w"]) == (0.0 if held else 1.0)
         assert float(m["episode_max_phase_from_table@w"]) == (0.0 if held else 1.0)
+
+
+def test_held_starts_begin_with_the_hold_action(carry_env, carry_rollout):
+    """A held start's action history (what an action delay applies first) and observed last
+    action are the pressing pose's action; a table start's are zeros."""
+    s = carry_rollout[0]
+    robot = carry_env.robot
+    hold = carry_env.hold.action(np.asarray(robot.default_pose), robot.action_scale,
+                                 robot.num_joints)
+    assert np.abs(hold).max() > 0.1
+    sim = s.info["sim"]
+    names = [name for name, _ in carry_env.policy_layout]
+    start = sum(n for _, n in carry_env.policy_layout[:names.index("last_action")])
+    last = slice(start, start + robot.num_joints)
+    for i, held in enumerate(np.asarray(s.info["task"].held)):
+        want = hold if held else np.zeros(robot.num_joints)
+        np.testing.assert_allclose(sim.last_action[i], want, atol=1e-6)
+        np.testing.assert_allclose(sim.action_history[i], np.broadcast_to(
+            want, sim.action_history.shape[1:]), atol=1e-6)
+        np.testing.assert_allclose(s.obs["state"][i, last], want, atol=1e-6)
+
+
+def test_a_fall_with_the_box_lifted_costs_the_drop(carry_env, carry_rollout):
+    """The drop term's signal: the box newly on the floor, or a fall while it is carried (the
+    carry and place phases, before success); a fall before the lift is a fall only."""
+    s = carry_rollout[-1]
+    q, info = hand_made(carry_env, s)
+    fallen, _ = hand_made(carry_env, s, base_height=jnp.float32(0.2))
+    assert bool(carry_env._fell(fallen, info)) and not bool(carry_env._fell(q, info))
+    lost = lambda q, now, before: bool(carry_env._task_signals(q, now, before)["dropped"])
+    for phase, want in ((GRASP, False), (LIFT, False), (CARRY, True), (PLACE, True)):
+        now = info.replace(phase=jnp.int32(phase))
+        assert lost(fallen, now, now) == want
+        assert not lost(q, now, now)
+    carrying = info.replace(phase=jnp.int32(CARRY))
+    assert not lost(fallen, carrying.replace(succeeded=jnp.bool_(True)), carrying)
+    on_floor = carrying.replace(dropped=jnp.bool_(True))
+    assert lost(q, on_floor, carrying) and not lost(fallen, on_floor, on_floor)
 
 
 def test_phase_goals_success_and_drop_on_hand_made_states(carry_env, carry_rollout):

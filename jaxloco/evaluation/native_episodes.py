@@ -202,7 +202,7 @@ def evaluate_native_episodes(policy: NumpyPolicy, env, episodes: int, seed: int 
         d.mocap_quat[:] = np.asarray(s.pipeline_state.mocap_quat)
         _write_rows(model, rows, task_rows(info))
         mujoco.mj_forward(model, d)
-        sim.last_action[:] = 0.0
+        sim.last_action[:] = np.asarray(s.info["sim"].last_action)  # a held start's hold
         arrays = index.arrays(model, d, sim.act)
         obs = np.asarray(first(arrays, info, jnp.asarray(sim.last_action)))
         q, traj = None, []

@@ -217,6 +217,12 @@ class RobotEnv(Env):
         was drawn is passed on to ``_task_reset``. Default: nothing to place."""
         return data, None
 
+    def _start_action(self, scene: Any) -> jax.Array | None:
+        """[J] the joint action an episode starts with as if sent before its first step (the
+        action history behind an action delay, and the last action the policy observes), from
+        what ``_scene_reset`` drew. Default None: zeros, the default pose's targets."""
+        return None
+
     def _task_model(self, model: mjx.Model, info: Any) -> mjx.Model:
         """This env's model with the task's per-episode object properties written in (an
         object's mass or friction drawn at reset, kept in the task info). Default: as is."""
@@ -392,6 +398,10 @@ class RobotEnv(Env):
             push_time_left=self._push_interval(k_push), origin=origin, terrain_level=level,
             terrain_type=kind, rand=rand)
         data, scene = self._scene_reset(jax.random.fold_in(k_task, 1), data, sim, curriculum)
+        start = self._start_action(scene)
+        if start is not None:
+            sim = sim.replace(last_action=start, action_history=jnp.broadcast_to(
+                start, sim.action_history.shape))
         if light:
             q = self._rest_quantities(data)
         else:
