@@ -190,7 +190,7 @@ def main() -> int:
             row["scaling_efficiency"] = row["train_env_steps_per_s"] / (d * per_device)
         print(json.dumps(row), flush=True)
         results.append(row)
-    write_json(args.out, results)
+        write_json(args.out, results)  # row by row: a run cut short keeps what it measured
     return 0
 
 
