@@ -2,9 +2,11 @@
 transitions, the new reward terms and phase gating by hand, the episode summary by hand, the
 scene a reset draws (a start with the box in hand included), the object observation in the
 base frame by hand, the holding pose against the box's faces, phase goals and success/drop
-on hand-made states, held starts left out of the stage rule and begun with the hold action, a
-fall with the box lifted paying the drop's penalty, and a short rollout."""
+on hand-made states, held starts left out of the stage rule and begun with the hold action
+(its support offsets checked by inverse dynamics), a fall with the box lifted paying the
+drop's penalty, and a short rollout."""
 
+import copy
 import dataclasses
 import math
 
@@ -249,10 +251,13 @@ def test_zero_action_rollout(carry_env, carry_rollout):
     assert not np.any(np.asarray(last.done))
     info = last.info["task"]
     # the box lies still on the table (not dropped) or is still in both hands, pressed
-    # between them, and its mass is the drawn one
+    # between them and held up (within 0.15 m of where it started: without the support
+    # offsets the arms sagged 0.21 m in 0.5 s, and the box slid out by 1 s), and its mass is
+    # the drawn one
     a = carry_env.box.qpos_adr
     np.testing.assert_allclose(last.pipeline_state.qpos[:2, a + 2], 0.9, atol=2e-3)
-    assert last.pipeline_state.qpos[2, a + 2] > 0.6
+    start = float(carry_rollout[0].pipeline_state.qpos[2, a + 2])
+    assert float(last.pipeline_state.qpos[2, a + 2]) > start - 0.15
     assert list(np.asarray(last.obs["state"][2, -2:])) == [1.0, 1.0]
     assert not np.any(np.asarray(info.dropped))
     assert np.all((np.asarray(info.box_mass) >= 1.0) & (np.asarray(info.box_mass) <= 2.0))
@@ -401,6 +406,37 @@ def test_holding_pose_by_hand(carry_env):
         holding.holding_pose(*args, np.ones(2), lay.box_half_size, 0.22, lay.hold_reach)
     with pytest.raises(ValueError, match="needs lo < hi"):
         holding.holding_pose(*args, carry_env._hand_sign, lay.box_half_size, 0.22, (0.4, 0.4))
+
+
+def test_support_holds_the_pose_against_gravity_and_the_box(carry_env):
+    """The support offsets times Kp are the joint torques that keep the holding pose at rest
+    with stage 0's mean box (1.5 kg) in the hands, by inverse dynamics: mj_inverse at zero
+    acceleration (constraints off) with the box's weight as forces at the hand shapes'
+    centres (mj_applyFT), on the arms and the waist; no other joint gets any."""
+    m = copy.deepcopy(carry_env.mj_model)
+    m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
+    hold, robot, ids = carry_env.hold, carry_env.robot, carry_env.ids
+    d = mujoco.MjData(m)
+    q = np.array(robot.default_pose, np.float64)
+    q[hold.joints] = hold.angles
+    d.qpos[:3] = (0.0, 0.0, carry_env.spawn_height)
+    d.qpos[3:7] = (1.0, 0.0, 0.0, 0.0)
+    d.qpos[ids.qpos_adr] = q
+    mujoco.mj_forward(m, d)
+    d.qacc[:] = 0.0
+    mujoco.mj_inverse(m, d)
+    external = np.zeros(m.nv)
+    for g in carry_env._hands:
+        mujoco.mj_applyFT(m, d, np.array([0.0, 0.0, -1.5 * 9.81 / 2]), np.zeros(3),
+                          d.geom_xpos[g].copy(), int(m.geom_bodyid[g]), external)
+    torque = (d.qfrc_inverse - external)[ids.qvel_adr]
+    upper = (robot.group_mask("arms") + robot.group_mask("torso")) > 0
+    kp = np.asarray(robot.array("kp"))
+    np.testing.assert_allclose(hold.support[upper] * kp[upper], torque[upper], atol=2e-3)
+    assert not np.any(hold.support[~upper])
+    # the shoulders' pitch targets are raised by about 0.2 rad (the arms sagged that far)
+    pitch = [robot.joint_names.index(f"{side}_shoulder_pitch_joint") for side in ("left", "right")]
+    assert np.all((hold.support[pitch] < -0.15) & (hold.support[pitch] > -0.3))
 
 
 def test_object_helpers():

@@ -209,10 +209,19 @@ class CarryTask(ManipulationTask):
         if "arms" not in robot.groups:
             raise ValueError(f"robot {robot.name} has no 'arms' joint group to hold the box with")
         arms = np.flatnonzero(robot.group_mask("arms"))
-        return holding.holding_pose(
-            self.mj_model, self.ids.qpos_adr, arms, np.asarray(robot.default_pose),
-            self.ids.soft_lower, self.ids.soft_upper, self.spawn_height, self._hands,
-            self._hand_sign, lay.box_half_size, lay.hold_height, lay.hold_reach)
+        default = np.asarray(robot.default_pose)
+        hold = holding.holding_pose(
+            self.mj_model, self.ids.qpos_adr, arms, default, self.ids.soft_lower,
+            self.ids.soft_upper, self.spawn_height, self._hands, self._hand_sign,
+            lay.box_half_size, lay.hold_height, lay.hold_reach)
+        # The arms and the waist (the joints above the hips) hold the pose up against
+        # gravity and a box of stage 0's mean mass, the stage with most held starts.
+        upper = [g for g in ("arms", "torso") if g in robot.groups]
+        upper = np.flatnonzero(sum(robot.group_mask(g) for g in upper))
+        return holding.with_support(
+            hold, self.mj_model, self.ids.qpos_adr, self.ids.qvel_adr, default,
+            self.spawn_height, self._hands, upper, np.asarray(robot.array("kp")),
+            float(np.mean(lay.box_mass.easy)))
 
     # ----------------------------------------------------------------- scene
 

@@ -2,6 +2,8 @@
 two side faces of a box in front of it, solved once per task by least squares on the task's
 own MuJoCo model (``holding_pose``). A task that starts some episodes with the object already
 in hand (the carry task's reverse curriculum) sets these angles and puts the box there.
+``with_support`` adds the PD target offsets that hold that pose up against gravity and the
+box's weight (the arms' and waist's gains alone let it sag until the box slides out).
 
 The solve holds the base level at the robot's spawn height and every other joint at the
 default pose. Each hand shape (a capsule along its local z, or a sphere) is to lie on its
@@ -41,13 +43,19 @@ class Hold:
     """[3] the box centre in the base frame (base level at its spawn height), m."""
     error: float
     """Largest residual of the solve (both poses), m."""
+    support: np.ndarray | None = None
+    """[J] PD target offsets of every joint, rad, that hold the pose against gravity and the
+    box's weight (``with_support``); None: none."""
 
     def action(self, default_pose: np.ndarray, action_scale: float,
                num_joints: int) -> np.ndarray:
         """[J] the policy action whose PD targets are the pressing pose (other joints at
-        their defaults): what a policy that holds the box still would output."""
+        their defaults), raised by the support offsets: what a policy that holds the box
+        still would output."""
         a = np.zeros(num_joints, np.float32)
         a[self.joints] = (self.press - default_pose[self.joints]) / action_scale
+        if self.support is not None:
+            a += self.support / action_scale
         return a
 
 
@@ -87,13 +95,7 @@ def holding_pose(model: mujoco.MjModel, qpos_adr: np.ndarray, joints: np.ndarray
     radius = model.geom_size[hands, 0]
 
     def place(angles: np.ndarray) -> None:
-        q = np.array(default_pose, np.float64)
-        q[joints] = angles
-        data.qpos[:] = model.qpos0
-        data.qpos[0:3] = (0.0, 0.0, base_height)
-        data.qpos[3:7] = (1.0, 0.0, 0.0, 0.0)
-        data.qpos[qpos_adr] = q
-        mujoco.mj_kinematics(model, data)
+        _place(model, data, qpos_adr, default_pose, base_height, joints, angles)
 
     def residuals(x: np.ndarray, inset: float, ahead: float | None) -> np.ndarray:
         angles, x_box = (x[:-1], x[-1]) if ahead is None else (x, ahead)
@@ -126,3 +128,41 @@ def holding_pose(model: mujoco.MjModel, qpos_adr: np.ndarray, joints: np.ndarray
                 press=pressed.astype(np.float32),
                 box_offset=np.array([ahead, 0.0, height], np.float32),
                 error=max(error, error_pressed))
+
+
+def _place(model: mujoco.MjModel, data: mujoco.MjData, qpos_adr: np.ndarray,
+           default_pose: np.ndarray, base_height: float, joints: np.ndarray,
+           angles: np.ndarray) -> None:
+    """The robot at the solve's stance: base level at ``base_height``, ``joints`` at
+    ``angles``, the rest at the default pose; kinematics only."""
+    q = np.array(default_pose, np.float64)
+    q[joints] = angles
+    data.qpos[:] = model.qpos0
+    data.qpos[0:3] = (0.0, 0.0, base_height)
+    data.qpos[3:7] = (1.0, 0.0, 0.0, 0.0)
+    data.qpos[qpos_adr] = q
+    mujoco.mj_kinematics(model, data)
+
+
+def with_support(hold: Hold, model: mujoco.MjModel, qpos_adr: np.ndarray,
+                 dof_adr: np.ndarray, default_pose: np.ndarray, base_height: float,
+                 hands: np.ndarray, joints: np.ndarray, kp: np.ndarray,
+                 box_mass: float) -> Hold:
+    """``hold`` with the PD target offsets (torque / Kp) of ``joints`` (e.g. the arms and the
+    waist) that balance, at the holding pose and at rest, gravity on the robot and a box of
+    ``box_mass`` kg whose weight the ``hands`` share equally at their shapes' centres:
+    tau = qfrc_bias + sum_h J_h^T (0, 0, m g / 2). The other joints get none."""
+    data = mujoco.MjData(model)
+    _place(model, data, qpos_adr, default_pose, base_height, hold.joints, hold.angles)
+    data.qvel[:] = 0.0
+    mujoco.mj_forward(model, data)
+    tau = data.qfrc_bias.copy()
+    weight = np.array([0.0, 0.0, box_mass * -model.opt.gravity[2] / len(hands)])
+    jac = np.zeros((3, model.nv))
+    for g in hands:
+        mujoco.mj_jac(model, data, jac, None, data.geom_xpos[g], int(model.geom_bodyid[g]))
+        tau += jac.T @ weight
+    joints = np.asarray(joints)
+    support = np.zeros(len(default_pose), np.float32)
+    support[joints] = tau[np.asarray(dof_adr)[joints]] / np.asarray(kp)[joints]
+    return dataclasses.replace(hold, support=support)
