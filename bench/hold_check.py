@@ -7,8 +7,10 @@ in both hands, the carry phase) at a curriculum stage, the hold action sent at e
 For the hold action with its support offsets (``holding.with_support``: the arms' and
 waist's PD targets raised by the torques that hold the pose against gravity and the box) and
 without them (the pressing pose's targets alone), each episode's box height change at a few
-times and when it ended (a fall, a drop or walking into a table: the robot is not balanced).
-Randomisation as the task has it (--no-randomization turns it off).
+times while it runs (null once it has ended), and when and how it ended (the task's failures:
+dropped, fell, into_table; the robot is not balanced). Randomisation as the task has it
+(--no-randomization turns it off). End-to-end configs only (the hold action is a joint
+action).
 """
 
 from __future__ import annotations
@@ -51,11 +53,16 @@ def main() -> int:
                                                                           (1.0, 1.0))),
         randomization_enabled=config.randomization_enabled and not args.no_randomization)
     env = task.make(config)
+    if env.walker is not None:
+        raise SystemExit(f"error: {args.env} runs in hierarchical mode; hold_check needs an "
+                         "end-to-end config")
     robot, adr = env.robot, env.box.qpos_adr
     steps = int(round(args.seconds / env.dt))
     marks = sorted({s for s in (steps // 4, steps // 2, steps) if s > 0})
     reset = jax.jit(jax.vmap(lambda k: env.reset_at_stage(k, args.stage)))
     step = jax.jit(jax.vmap(env.step))
+    failures = jax.jit(jax.vmap(lambda s: env.failures(env._quantities(s.pipeline_state),
+                                                       s.info["task"])))
     rows = []
     for support in (True, False):
         hold = env.hold if support else dataclasses.replace(env.hold, support=None)
@@ -68,16 +75,24 @@ def main() -> int:
         state = state.replace(info={**state.info, "sim": sim})
         z0 = np.asarray(state.pipeline_state.qpos[:, adr + 2])
         ended = np.full(args.envs, np.nan)
+        how: list[list[str] | None] = [None] * args.envs
         row = {"support": support, "env": args.env, "stage": args.stage,
                "randomization": config.randomization_enabled}
         for t in range(1, steps + 1):
             state = step(state, action)
-            done = np.asarray(state.done) > 0
-            ended[np.isnan(ended) & done] = t * env.dt
+            now = (np.asarray(state.done) > 0) & np.isnan(ended)
+            if now.any():
+                failed = {k: np.asarray(v) for k, v in failures(state).items()}
+                for i in np.flatnonzero(now):
+                    how[i] = [k for k, v in failed.items() if v[i]]
+            ended[now] = t * env.dt
             if t in marks:
                 dz = np.asarray(state.pipeline_state.qpos[:, adr + 2]) - z0
-                row[f"box_dz_m_at_{t * env.dt:.2f}s"] = np.round(dz.astype(float), 3).tolist()
+                row[f"box_dz_m_at_{t * env.dt:.2f}s"] = [
+                    None if e <= t * env.dt else round(float(x), 3) for x, e in
+                    zip(dz, np.nan_to_num(ended, nan=np.inf))]
         row["ended_s"] = [None if np.isnan(e) else round(float(e), 2) for e in ended]
+        row["ended_by"] = how
         print(json.dumps(row), flush=True)
         rows.append(row)
     write_json(args.out, rows)

@@ -3,8 +3,8 @@ transitions, the new reward terms and phase gating by hand, the episode summary 
 scene a reset draws (a start with the box in hand included), the object observation in the
 base frame by hand, the holding pose against the box's faces, phase goals and success/drop
 on hand-made states, held starts left out of the stage rule and begun with the hold action
-(its support offsets checked by inverse dynamics), a fall with the box lifted paying the
-drop's penalty, and a short rollout."""
+(its support offsets checked by inverse dynamics), a fall or a walk into a table with the box
+lifted paying the drop's penalty, and a short rollout."""
 
 import copy
 import dataclasses
@@ -251,9 +251,8 @@ def test_zero_action_rollout(carry_env, carry_rollout):
     assert not np.any(np.asarray(last.done))
     info = last.info["task"]
     # the box lies still on the table (not dropped) or is still in both hands, pressed
-    # between them and held up (within 0.15 m of where it started: without the support
-    # offsets the arms sagged 0.21 m in 0.5 s, and the box slid out by 1 s), and its mass is
-    # the drawn one
+    # between them and held up (within 0.15 m of where it started, here 0.08 m: without the
+    # support offsets it sank 0.21 m in 0.5 s), and its mass is the drawn one
     a = carry_env.box.qpos_adr
     np.testing.assert_allclose(last.pipeline_state.qpos[:2, a + 2], 0.9, atol=2e-3)
     start = float(carry_rollout[0].pipeline_state.qpos[2, a + 2])
@@ -308,17 +307,20 @@ def test_held_starts_begin_with_the_hold_action(carry_env, carry_rollout):
         np.testing.assert_allclose(s.obs["state"][i, last], want, atol=1e-6)
 
 
-def test_a_fall_with_the_box_lifted_costs_the_drop(carry_env, carry_rollout):
-    """The drop term's signal: the box newly on the floor, or a fall while it is carried (the
-    carry and place phases, before success); a fall before the lift is a fall only."""
+def test_ending_with_the_box_lifted_costs_the_drop(carry_env, carry_rollout):
+    """The drop term's signal: the box newly on the floor, or a fall or a walk into a table
+    while it is carried (the carry and place phases, before success); before the lift they
+    are a fall and a walk into a table only."""
     s = carry_rollout[-1]
     q, info = hand_made(carry_env, s)
     fallen, _ = hand_made(carry_env, s, base_height=jnp.float32(0.2))
+    walked_in, _ = hand_made(carry_env, s, base_pos=np.asarray(info.table))
     assert bool(carry_env._fell(fallen, info)) and not bool(carry_env._fell(q, info))
+    assert bool(carry_env._in_table(walked_in, info)) and not bool(carry_env._in_table(q, info))
     lost = lambda q, now, before: bool(carry_env._task_signals(q, now, before)["dropped"])
     for phase, want in ((GRASP, False), (LIFT, False), (CARRY, True), (PLACE, True)):
         now = info.replace(phase=jnp.int32(phase))
-        assert lost(fallen, now, now) == want
+        assert lost(fallen, now, now) == want and lost(walked_in, now, now) == want
         assert not lost(q, now, now)
     carrying = info.replace(phase=jnp.int32(CARRY))
     assert not lost(fallen, carrying.replace(succeeded=jnp.bool_(True)), carrying)

@@ -88,8 +88,8 @@ class SimInfo:
     rng: jax.Array                # [2] uint32 key
     step: jax.Array               # [] int32 policy steps since reset (+ first_step)
     first_step: jax.Array         # [] int32 where the step count began (see desynchronize)
-    last_action: jax.Array        # [A] the previous policy action
-    action_history: jax.Array     # [D + 1, A] latest actions, newest first (action delay)
+    last_action: jax.Array        # [J] the previous joint action (at reset: _start_action)
+    action_history: jax.Array     # [D + 1, J] latest joint actions, newest first (action delay)
     push_time_left: jax.Array     # [] s until the next push
     origin: jax.Array             # [3] where the episode started (tile origin)
     terrain_level: jax.Array      # [] int32 row of the tile (difficulty)

@@ -22,7 +22,8 @@ terms to phases (``Term.phases``), and its locomotion terms count in every phase
 Episode ends: success (terminal, with the completion bonus), a drop (the box on the floor
 away from the target), a fall (base height, tilt, torso contact) or walking into a table's
 footprint (the fixtures do not touch the robot in the training model), or the time limit. The
-drop's penalty is also paid by a fall with the box lifted (the box is lost either way).
+drop's penalty is also paid by a fall or a walk into a table with the box lifted (the box is
+lost either way).
 The policy sees the robot's proprioception, the box pose, the two table tops and the
 target in the base frame, the phase and its hands' contacts; the critic also sees the box's
 velocity, mass and friction and the stage.
@@ -304,14 +305,17 @@ class CarryTask(ManipulationTask):
         return data.replace(qpos=qpos, mocap_pos=mocap_pos, mocap_quat=mocap_quat), scene
 
     def _start_action(self, scene: dict[str, jax.Array]) -> jax.Array | None:
-        """A held start begins as if the pressing pose's action had been sent already: an
-        action delay's first applied action and the observed last action hold the box, not
-        the default pose's arms-down targets."""
+        """A held start begins as if the hold action had been sent already: an action
+        delay's first applied action and the observed last action hold the box, not the
+        default pose's arms-down targets. In hierarchical mode only the task's joints (the
+        arms) start so: the walker drives the rest (the waist too, without its support)."""
         if self.hold is None:
             return None
         robot = self.robot
         hold = self.hold.action(np.asarray(robot.default_pose), robot.action_scale,
                                 robot.num_joints)
+        if self.walker is not None:
+            hold = hold * self.walker.mask
         return jnp.where(scene["held"], jnp.asarray(hold), 0.0)
 
     def _task_model(self, model: mjx.Model, info: CarryInfo) -> mjx.Model:
@@ -475,11 +479,13 @@ class CarryTask(ManipulationTask):
         grips = box + (half_y + radius) * self._hand_sign[:, None] * left
         away = q["base_pos"][:2] - box[:2]
         away = away / jnp.maximum(jnp.linalg.norm(away), 1e-6)
-        # A fall with the box lifted off its table loses it as surely as letting go, and costs
-        # the drop's penalty too: else a policy that cannot yet hold the box learns to fall
-        # before the box reaches the floor (a fall is cheaper, and comes sooner).
+        # Ending the episode with the box lifted off its table (a fall, or walking into a
+        # table) loses it as surely as letting go, and costs the drop's penalty too: else a
+        # policy that cannot yet hold the box learns to end the episode before the box
+        # reaches the floor (that is cheaper, and comes sooner).
         carried = (info.phase >= CARRY) & ~info.succeeded
-        lost = ~before.dropped & (info.dropped | (carried & self._fell(q, info)))
+        ended = self._fell(q, info) | self._in_table(q, info)
+        lost = ~before.dropped & (info.dropped | (carried & ended))
         return {
             "base_xy": q["base_pos"][:2],
             "stand_xy": box[:2] + 0.8 * self.config.phase.reach_distance * away,
