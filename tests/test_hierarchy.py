@@ -2,7 +2,8 @@
 command. The walker's observation is bit-equal to the velocity task's own on the same state,
 the legs' actions bit-equal to running the walker alone, the arms the task's; a step applies
 that composition; the exported file embeds the walker and its numpy runner composes the same
-joint action; bad walker files are refused with one line."""
+joint action; a held start's start action leaves the walker's joints alone; bad walker files
+are refused with one line."""
 
 import dataclasses
 import json
@@ -69,6 +70,20 @@ def test_action_size_and_groups(hier_env):
     arms = np.flatnonzero(hier_env.robot.group_mask("arms"))
     assert hier_env.action_size == 3 + len(arms) == 17
     np.testing.assert_array_equal(hier_env.walker.task_index, arms)
+
+
+def test_held_start_action_covers_the_task_joints_only(hier_env):
+    """A held start's start action in hierarchical mode: the hold action on the arms (the
+    task's joints), zeros on the joints the walker drives (the waist's support included)."""
+    robot = hier_env.robot
+    hold = hier_env.hold.action(np.asarray(robot.default_pose), robot.action_scale,
+                                robot.num_joints)
+    arms = robot.group_mask("arms") > 0
+    assert np.any(hold[~arms] != 0.0)  # the waist's support, which the walker replaces
+    start = np.asarray(hier_env._start_action({"held": jnp.bool_(True)}))
+    np.testing.assert_array_equal(start[arms], hold[arms])
+    assert not np.any(start[~arms])
+    assert not np.any(np.asarray(hier_env._start_action({"held": jnp.bool_(False)})))
 
 
 def test_walker_observation_is_the_velocity_tasks(hier_env, walk_env, hier_step):
