@@ -151,7 +151,7 @@ def with_support(hold: Hold, model: mujoco.MjModel, qpos_adr: np.ndarray,
     """``hold`` with the PD target offsets (torque / Kp) of ``joints`` (e.g. the arms and the
     waist) that balance, at the holding pose and at rest, gravity on the robot and a box of
     ``box_mass`` kg whose weight the ``hands`` share equally at their shapes' centres:
-    tau = qfrc_bias + sum_h J_h^T (0, 0, m g / 2). The other joints get none."""
+    tau = qfrc_bias + sum_h J_h^T (0, 0, m g / n_hands). The other joints get none."""
     data = mujoco.MjData(model)
     _place(model, data, qpos_adr, default_pose, base_height, hold.joints, hold.angles)
     data.qvel[:] = 0.0
