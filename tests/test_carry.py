@@ -289,7 +289,7 @@ def test_held_starts_do_not_move_the_stage(carry_env, carry_rollout):
 
 def test_held_starts_begin_with_the_hold_action(carry_env, carry_rollout):
     """A held start's action history (what an action delay applies first) and observed last
-    action are the pressing pose's action; a table start's are zeros."""
+    action are the hold action (support offsets included); a table start's are zeros."""
     s = carry_rollout[0]
     robot = carry_env.robot
     hold = carry_env.hold.action(np.asarray(robot.default_pose), robot.action_scale,
