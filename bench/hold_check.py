@@ -59,20 +59,20 @@ def main() -> int:
     robot, adr = env.robot, env.box.qpos_adr
     steps = int(round(args.seconds / env.dt))
     marks = sorted({s for s in (steps // 4, steps // 2, steps) if s > 0})
-    reset = jax.jit(jax.vmap(lambda k: env.reset_at_stage(k, args.stage)))
     step = jax.jit(jax.vmap(env.step))
     failures = jax.jit(jax.vmap(lambda s: env.failures(env._quantities(s.pipeline_state),
                                                        s.info["task"])))
     rows = []
+    solved = env.hold
     for support in (True, False):
-        hold = env.hold if support else dataclasses.replace(env.hold, support=None)
-        one = hold.action(np.asarray(robot.default_pose), robot.action_scale, robot.num_joints)
+        # the env's hold is what its resets start from (``_start_action``); a reset traced
+        # afresh for each variant reads this one
+        env.hold = solved if support else dataclasses.replace(solved, support=None)
+        one = env.hold.action(np.asarray(robot.default_pose), robot.action_scale,
+                              robot.num_joints)
         action = jnp.broadcast_to(jnp.asarray(one), (args.envs, robot.num_joints))
+        reset = jax.jit(jax.vmap(lambda k: env.reset_at_stage(k, args.stage)))
         state = reset(jax.random.split(jax.random.PRNGKey(args.seed), args.envs))
-        sim = state.info["sim"]  # the reset sent the task's own hold action: send this one
-        sim = sim.replace(last_action=action, action_history=jnp.broadcast_to(
-            action[:, None], sim.action_history.shape))
-        state = state.replace(info={**state.info, "sim": sim})
         z0 = np.asarray(state.pipeline_state.qpos[:, adr + 2])
         ended = np.full(args.envs, np.nan)
         how: list[list[str] | None] = [None] * args.envs

@@ -217,8 +217,8 @@ class CarryTask(ManipulationTask):
             lay.box_half_size, lay.hold_height, lay.hold_reach)
         # The arms and the waist (the joints above the hips) hold the pose up against
         # gravity and a box of stage 0's mean mass, the stage with most held starts.
-        upper = [g for g in ("arms", "torso") if g in robot.groups]
-        upper = np.flatnonzero(sum(robot.group_mask(g) for g in upper))
+        upper = np.flatnonzero(sum(robot.group_mask(g) for g in ("arms", "torso")
+                                   if g in robot.groups))
         return holding.with_support(
             hold, self.mj_model, self.ids.qpos_adr, self.ids.qvel_adr, default,
             self.spawn_height, self._hands, upper, np.asarray(robot.array("kp")),
