@@ -1,5 +1,6 @@
 """Whether the carry task's hold action keeps the box up: every episode a held start (the box
-in both hands, the carry phase) at a curriculum stage, the hold action sent at every step
+in both hands, the carry phase) at a curriculum stage and at ``--progress`` along the carry
+(default 0: a step back from the pick table, facing it), the hold action sent at every step
 (legs at their default targets: no balance from a policy), in MJX; JSON out.
 
     python bench/hold_check.py --env g1_carry_box --envs 8 --seconds 2
@@ -32,6 +33,9 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=2.0)
     parser.add_argument("--stage", type=int, default=0)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--progress", type=float, default=0.0,
+                        help="where along the carry every held start begins (the task's "
+                        "held_progress): 0 a step back from the pick table, 1 at the target")
     parser.add_argument("--no-randomization", action="store_true")
     parser.add_argument("--out", type=Path, help="also write the JSON here")
     args = parser.parse_args()
@@ -48,9 +52,11 @@ def main() -> int:
     config = task.config()
     if not hasattr(config, "layout") or not hasattr(config.layout, "held_share"):
         raise SystemExit(f"error: {args.env} has no held starts")
+    every = Span((args.progress,) * 2, (args.progress,) * 2)
     config = dataclasses.replace(
         config, layout=dataclasses.replace(config.layout, held_share=Span((1.0, 1.0),
-                                                                          (1.0, 1.0))),
+                                                                          (1.0, 1.0)),
+                                           held_progress=every),
         randomization_enabled=config.randomization_enabled and not args.no_randomization)
     env = task.make(config)
     if env.walker is not None:
@@ -77,7 +83,7 @@ def main() -> int:
         ended = np.full(args.envs, np.nan)
         how: list[list[str] | None] = [None] * args.envs
         row = {"support": support, "env": args.env, "stage": args.stage,
-               "randomization": config.randomization_enabled}
+               "progress": args.progress, "randomization": config.randomization_enabled}
         for t in range(1, steps + 1):
             state = step(state, action)
             now = (np.asarray(state.done) > 0) & np.isnan(ended)

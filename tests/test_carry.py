@@ -21,6 +21,7 @@ from jaxloco.tasks import curriculum, get_task, holding, phases
 from manipulation_helpers import hand_made, near_zero_policy, signals_are_declared
 from jaxloco.tasks import rewards as R
 from jaxloco.tasks.carry import CARRY, GRASP, LIFT, PLACE, CarryTask
+from jaxloco.tasks.manipulation import Span
 from jaxloco.tasks.rewards import Term
 
 N = 3
@@ -190,29 +191,41 @@ def test_reset_layout_and_object_observation(carry_env, carry_rollout):
                          1 - 2 * (qpos[i, 5] ** 2 + qpos[i, 6] ** 2))
         heading = np.array([math.cos(yaw), math.sin(yaw)])
         np.testing.assert_allclose(info.table[i, 2], 0.8, atol=1e-6)
-        # where the box lies on the 0.8 m pick table: 0.1 m before its centre
-        spot = np.asarray(info.table[i, :2]) - 0.1 * heading
+        # where the box lies on the 0.8 m pick table: 0.1 m before its centre, along the
+        # table's yaw (the robot's at reset, but for a held start's turn)
+        table_yaw = float(info.table_yaw[i])
+        ahead = np.array([math.cos(table_yaw), math.sin(table_yaw)])
+        spot = np.asarray(info.table[i, :2]) - 0.1 * ahead
         if not info.held[i]:
             # stage 0: the box 0.5 m straight ahead, lying on the table, the approach phase
-            ahead = (box[:2] - base[:2]) @ heading
-            assert ahead == pytest.approx(0.5, abs=1e-4)
+            assert (box[:2] - base[:2]) @ heading == pytest.approx(0.5, abs=1e-4)
             assert box[2] == pytest.approx(0.9, abs=1e-5)
             np.testing.assert_allclose(box[:2], spot, atol=1e-5)
             assert int(info.phase[i]) == 0
         else:
             # held: the arms in the holding pose, the box where it puts the box (in the base
-            # frame), both hands touching it, the carry phase; the robot stepped back until
-            # the box's front face is 5 cm short of the table's near edge (0.3 m before its
-            # centre)
+            # frame), both hands touching it, the carry phase
             np.testing.assert_allclose(
                 qpos[i, carry_env.ids.qpos_adr[hold.joints]], hold.angles, atol=1e-6)
             np.testing.assert_allclose(box[:2], base[:2] + hold.box_offset[0] * heading,
                                        atol=1e-5)
             assert box[2] - base[2] == pytest.approx(hold.box_offset[2], abs=1e-5)
-            edge = (np.asarray(info.table[i, :2]) - 0.3 * heading - box[:2]) @ heading
-            assert edge == pytest.approx(0.15 + 0.05, abs=1e-4)
             assert int(info.phase[i]) == CARRY and int(info.max_phase[i]) == CARRY
             assert list(np.asarray(s.obs["state"][i, -2:])) == [1.0, 1.0]
+            # somewhere along the carry (``held_progress``, here f = 0.23): the heading
+            # turned by f of the way from the pick table's yaw to the target table's, the
+            # base f of the way from the carry's start (a step back from the pick table,
+            # the held box's front face 5 cm short of its near edge, 0.3 m before its
+            # centre) to the carry's end (the box over the target)
+            target_yaw = float(info.target_yaw[i])
+            wrap = lambda angle: (angle + math.pi) % (2 * math.pi) - math.pi
+            f = wrap(yaw - table_yaw) / wrap(target_yaw - table_yaw)
+            assert f == pytest.approx(0.2306, abs=1e-3)
+            toward = np.array([math.cos(target_yaw), math.sin(target_yaw)])
+            reach = hold.box_offset[0]
+            start = np.asarray(info.table[i, :2]) - (0.3 + 0.05 + 0.15 + reach) * ahead
+            end = np.asarray(info.target[i, :2]) - reach * toward
+            np.testing.assert_allclose(base[:2], start + f * (end - start), atol=1e-4)
         # the observed box position is the box in the base frame, by hand
         w, x, y, z = qpos[i, 3:7]
         box = qpos[i, a:a + 3]
@@ -225,11 +238,12 @@ def test_reset_layout_and_object_observation(carry_env, carry_rollout):
         # and the box's orientation relative to the base: aligned with it at reset
         np.testing.assert_allclose(obs[start + 3:start + 9], [1, 0, 0, 0, 1, 0], atol=1e-5)
         # the target is 1.0-1.4 m from the box's spot on the table, beside the table, clear
-        # of the robot
+        # of a table start's robot
         box = np.concatenate([spot, [0.9]])
         d = np.linalg.norm(np.asarray(info.target[i, :2]) - box[:2])
         assert 1.0 - 1e-4 <= d <= 1.4 + 1e-4
-        assert np.linalg.norm(np.asarray(info.target[i, :2]) - base[:2]) > 0.5
+        if not info.held[i]:
+            assert np.linalg.norm(np.asarray(info.target[i, :2]) - base[:2]) > 0.5
         # the target table faces the box: the box is to rest 0.1 m before its centre (5 cm
         # in from its near edge), as on the pick table, and its fixture stands there
         toward = (np.asarray(info.target[i, :2]) - box[:2]) / d
@@ -285,6 +299,62 @@ def test_held_starts_do_not_move_the_stage(carry_env, carry_rollout):
         m = carry_env._task_metrics(q, info, jnp.float32(1.0))
         assert float(m["episode_success_from_table@w"]) == (0.0 if held else 1.0)
         assert float(m["episode_max_phase_from_table@w"]) == (0.0 if held else 1.0)
+
+
+def test_held_starts_along_the_carry():
+    """Held starts at ``held_progress`` 0.7 on tables 0.8-0.95 m high (the held box's bottom
+    is 0.90 m up): where the box would not clear both tops by 1 cm the start is the carry's
+    start (f = 0); where the base at f = 0.7 would come within 0.15 m of a table's footprint
+    it is the carry's end (f = 1: the box over the target, facing the target table, and the
+    place phase's goal is next); else f = 0.7. Each case by hand, each seen at this seed."""
+    task = get_task("g1_carry_box")
+    config = task.config()
+    lay = dataclasses.replace(config.layout, held_share=Span((1.0, 1.0), (1.0, 1.0)),
+                              held_progress=Span((0.7, 0.7), (0.7, 0.7)),
+                              table_height=Span((0.8, 0.95), (0.8, 0.95)))
+    env = task.make(dataclasses.replace(config, layout=lay))
+    n = 16
+    s = jax.jit(jax.vmap(lambda k: env.reset_at_stage(k, 0)))(
+        jax.random.split(jax.random.PRNGKey(0), n))
+    info, qpos = s.info["task"], np.asarray(s.pipeline_state.qpos)
+    reach, lift = env.hold.box_offset[0], env.hold.box_offset[2]
+    unit = lambda angle: np.array([math.cos(angle), math.sin(angle)])
+
+    def near(point, centre, yaw):  # within 0.15 m of a 0.6 x 0.8 m footprint
+        local = np.array([[math.cos(yaw), math.sin(yaw)], [-math.sin(yaw), math.cos(yaw)]]
+                         ) @ (point - centre)
+        return abs(local[0]) < 0.3 + 0.15 and abs(local[1]) < 0.4 + 0.15
+
+    seen = set()
+    for i in range(n):
+        base, box = qpos[i, :2], qpos[i, env.box.qpos_adr:env.box.qpos_adr + 2]
+        table_yaw, target_yaw = float(info.table_yaw[i]), float(info.target_yaw[i])
+        table, target = np.asarray(info.table[i]), np.asarray(info.target[i])
+        start = table[:2] - (0.3 + 0.05 + 0.15 + reach) * unit(table_yaw)
+        end = target[:2] - reach * unit(target_yaw)
+        bottom = float(qpos[i, 2]) + lift - 0.1
+        if bottom <= max(table[2], float(info.target_top[i])) + 0.01:
+            f = 0.0
+        else:
+            point = start + 0.7 * (end - start)
+            f = 1.0 if (near(point, table[:2], table_yaw) or near(
+                point, np.asarray(info.target_table[i]), target_yaw)) else 0.7
+        seen.add(f)
+        np.testing.assert_allclose(base, start + f * (end - start), atol=1e-4)
+        yaw = math.atan2(2 * (qpos[i, 3] * qpos[i, 6] + qpos[i, 4] * qpos[i, 5]),
+                         1 - 2 * (qpos[i, 5] ** 2 + qpos[i, 6] ** 2))
+        turn = (target_yaw - table_yaw + math.pi) % (2 * math.pi) - math.pi
+        np.testing.assert_allclose(unit(yaw), unit(table_yaw + f * turn), atol=1e-5)
+        np.testing.assert_allclose(box, base + reach * unit(yaw), atol=1e-5)
+        one = jax.tree.map(lambda x: x[i], s)
+        q = env._quantities(one.pipeline_state)
+        assert not bool(env._in_table(q, one.info["task"]))
+        if f == 1.0:
+            # the box over the target: the carry phase's goal is met, the place phase next
+            np.testing.assert_allclose(box, target[:2], atol=1e-5)
+            phase, success = env.next_phase(q, one.info["task"])
+            assert int(phase) == PLACE and not bool(success)
+    assert seen == {0.0, 0.7, 1.0}
 
 
 def test_held_starts_begin_with_the_hold_action(carry_env, carry_rollout):

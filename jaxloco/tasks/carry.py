@@ -11,7 +11,8 @@ running success rate, ``curriculum.stage``): stage 0 is a light box within reach
 beside the table, the last stage the full ranges. A reverse curriculum on top: a share of the
 episodes (half at stage 0, none at the last) start with the box already in both hands, in the
 carry phase (the arms in a holding pose that ``holding.holding_pose`` solves for the robot),
-so that carrying and placing are practised before the whole task succeeds.
+anywhere along the carry from the pick table to the target (``held_progress``), so that
+putting the box down, then carrying it, are practised before the whole task succeeds.
 
 Phases (``jaxloco.tasks.phases``): approach (base within ``reach_distance`` of the box),
 grasp (both hands touch it), lift (raised ``lift_height`` above where it lay, both hands on
@@ -81,8 +82,17 @@ class LayoutConfig:
     """Share of targets on the floor instead of a second table (only the upper end counts)."""
     held_share: Span = Span((0.5, 0.5), (0.0, 0.0))
     """Share of episodes that start with the box already in both hands, in the carry phase,
-    the robot a step back from the pick table (only the upper end counts): a reverse
-    curriculum, half of the stage-0 episodes, none at the full stage."""
+    the robot a step back from the pick table or further along the carry (``held_progress``;
+    only the upper end counts): a reverse curriculum, half of the stage-0 episodes, none at
+    the full stage."""
+    held_progress: Span = Span((0.0, 1.0), (0.0, 1.0))
+    """How far along the carry a held start begins, drawn uniformly in this range: 0 a step
+    back from the pick table, facing it (the carry's start), 1 where the carry ends (facing
+    the target, the box over it); between, the base and its heading interpolated. A reverse
+    curriculum within the held starts: the near end asks only for putting the box down, the
+    far end for the whole carry. A start whose base would come within 0.15 m of a table's
+    footprint begins at the carry's end instead; where the held box would not clear both
+    tables' tops by 1 cm, the held start begins at the carry's start."""
     hold_height: float = 0.22
     """The held box's centre above the base at such a start, m (``holding.holding_pose``
     solves the arms for it; 0.22 m puts a box off a 0.8 m table 0.1 m above where it lay)."""
@@ -239,7 +249,7 @@ class CarryTask(ManipulationTask):
                      cur: dict[str, jax.Array]) -> tuple[mjx.Data, dict[str, jax.Array]]:
         lay = self.config.layout
         d = self.difficulty(cur["stage"])
-        keys = jax.random.split(rng, 11)
+        keys = jax.random.split(rng, 12)
         yaw = jmath.yaw_of(data.qpos[3:7])
         heading = jnp.stack([jnp.cos(yaw), jnp.sin(yaw)])
         left = jnp.stack([-jnp.sin(yaw), jnp.cos(yaw)])
@@ -277,18 +287,31 @@ class CarryTask(ManipulationTask):
         target_table = jnp.where(covers, target_table + 1.5 * direction, target_table)
         target_top = jnp.where(on_floor, 0.0, self._draw(keys[7], lay.table_height, d))
         half_z = lay.box_half_size[2]
-        qpos = data.qpos.at[0:2].set(base_xy)
         a = self.box.qpos_adr
         box_pos = jnp.concatenate([box_xy, (top + half_z)[None]])
+        quat = jmath.yaw_quat(yaw)
+        qpos, box_quat = data.qpos, quat
         if self.hold is not None:
+            # Where along the carry the held start begins (``held_progress``).
+            reach, lift = self.hold.box_offset[0], self.hold.box_offset[2]
+            end_xy = target_xy - reach * direction
+            f = self._draw(keys[11], lay.held_progress, d)
+            point = base_xy + f * (end_xy - base_xy)
+            near = self._in_footprint(point, table_xy, yaw, 0.15) | (
+                ~on_floor & self._in_footprint(point, target_table, target_yaw, 0.15))
+            clears = qpos[2] + lift - half_z > jnp.maximum(top, target_top) + 0.01
+            f = jnp.where(clears, jnp.where(near, 1.0, f), 0.0)
+            held_yaw = yaw + f * bearing
+            held_xy = base_xy + f * (end_xy - base_xy)
+            base_xy = jnp.where(held, held_xy, base_xy)
+            qpos = qpos.at[3:7].set(jnp.where(held, jmath.yaw_quat(held_yaw), qpos[3:7]))
             arms = self.ids.qpos_adr[self.hold.joints]
             qpos = qpos.at[arms].set(jnp.where(held, jnp.asarray(self.hold.angles), qpos[arms]))
-            in_hands = jnp.concatenate([base_xy + self.hold.box_offset[0] * heading,
-                                        (qpos[2] + self.hold.box_offset[2])[None]])
+            ahead = jnp.stack([jnp.cos(held_yaw), jnp.sin(held_yaw)])
+            in_hands = jnp.concatenate([held_xy + reach * ahead, (qpos[2] + lift)[None]])
             box_pos = jnp.where(held, in_hands, box_pos)
-        qpos = qpos.at[a:a + 3].set(box_pos)
-        quat = jmath.yaw_quat(yaw)
-        qpos = qpos.at[a + 3:a + 7].set(quat)
+            box_quat = jnp.where(held, jmath.yaw_quat(held_yaw), quat)
+        qpos = qpos.at[0:2].set(base_xy).at[a:a + 3].set(box_pos).at[a + 3:a + 7].set(box_quat)
         mocap_pos = data.mocap_pos.at[self._table_mocap].set(obj.fixture_mocap_pos(table_xy, top))
         mocap_pos = mocap_pos.at[self._target_mocap].set(
             obj.fixture_mocap_pos(target_table, target_top))
