@@ -1,8 +1,9 @@
 """Loco-manipulation machinery and g1_carry_box: the stage curriculum's rule, phase
 transitions, the new reward terms and phase gating by hand, the episode summary by hand, the
-scene a reset draws (a start with the box in hand included), the object observation in the
-base frame by hand, the holding pose against the box's faces, phase goals and success/drop
-on hand-made states, held starts left out of the stage rule and begun with the hold action
+scene a reset draws (a start with the box in hand included, and held starts along the carry),
+the object observation in the base frame by hand, the holding pose against the box's faces,
+phase goals, success (the resting rule) and drops on hand-made states, held starts left out of
+the stage rule and begun with the hold action
 (its support offsets checked by inverse dynamics), a fall or a walk into a table with the box
 lifted paying the drop's penalty, and a short rollout."""
 
@@ -419,6 +420,23 @@ def test_phase_goals_success_and_drop_on_hand_made_states(carry_env, carry_rollo
     assert bool(carry_env._reached(q4, info)[PLACE])
     assert bool(carry_env._terminated(q4, info.replace(phase=jnp.int32(PLACE))))
     assert not bool(carry_env._terminated(q4, info.replace(phase=jnp.int32(CARRY))))
+    # not resting: held level 2 cm above the target's top (over the 1.5 cm tolerance), or
+    # tilted 20 degrees with its lowest corner on the top (more than 15: a box tipped in the
+    # hands, not one lying on a face); on its side, it rests
+    top = float(info.target_top)
+    hover, _ = hand_made(carry_env, s, box_pos=target + [0.05, 0, 0.02],
+                         box_rot=np.eye(3), box_lin_vel=np.zeros(3))
+    c, sn = math.cos(math.radians(20)), math.sin(math.radians(20))
+    tilt = np.array([[1.0, 0, 0], [0, c, -sn], [0, sn, c]])
+    corner = top + 0.15 * sn + 0.1 * c  # the centre's height with the lowest corner at the top
+    tipped, _ = hand_made(carry_env, s, box_pos=target[:2].tolist() + [corner],
+                          box_rot=tilt, box_lin_vel=np.zeros(3))
+    assert float(carry_env._box_bottom(tipped)) == pytest.approx(top, abs=1e-6)
+    on_side, _ = hand_made(carry_env, s, box_pos=target[:2].tolist() + [top + 0.15],
+                           box_rot=np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]]),
+                           box_lin_vel=np.zeros(3))
+    assert not bool(carry_env._placed(hover, info)) and not bool(carry_env._placed(tipped, info))
+    assert bool(carry_env._placed(on_side, info))
     # on the floor away from the target: dropped, and the episode ends
     q5, _ = hand_made(carry_env, s, box_pos=np.array([box[0], box[1], 0.1]))
     assert bool(carry_env._dropped(q5, info)) and bool(carry_env._terminated(q5, info))

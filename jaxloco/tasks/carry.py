@@ -112,8 +112,11 @@ class PhaseConfig:
     """Carry ends when the box is this close to the target, in xy, m."""
     place_tolerance: float = 0.1
     """Success: box centre within this of the target in xy, m, ..."""
-    rest_tolerance: float = 0.03
+    rest_tolerance: float = 0.015
     """... its bottom within this of the target's top, m, ..."""
+    rest_tilt: float = 0.26
+    """... on a face (its most nearly vertical axis within this of the vertical, rad: 15
+    degrees; a box tilted in the hands with a corner near the top does not rest), ..."""
     rest_speed: float = 0.2
     """... and slower than this, m/s."""
     drop_height: float = 0.03
@@ -378,13 +381,15 @@ class CarryTask(ManipulationTask):
         return obj.box_lowest_z(q["box_pos"], q["box_rot"], self.config.layout.box_half_size)
 
     def _placed(self, q: dict[str, jax.Array], info: CarryInfo) -> jax.Array:
-        """The box rests on the target (on any face): near its centre, its lowest point at
-        the target's top, nearly still."""
+        """The box rests on the target on one of its faces: near its centre, its lowest point
+        at the target's top, a face down (not tilted past ``rest_tilt``), nearly still."""
         ph = self.config.phase
         near = jnp.linalg.norm(q["box_pos"][:2] - info.target[:2]) < ph.place_tolerance
         resting = jnp.abs(self._box_bottom(q) - info.target_top) < ph.rest_tolerance
+        # rot[2, k]: the box's k-th axis's vertical component
+        flat = jnp.max(jnp.abs(q["box_rot"][2, :])) > math.cos(ph.rest_tilt)
         slow = jnp.linalg.norm(q["box_lin_vel"]) < ph.rest_speed
-        return near & resting & slow
+        return near & resting & flat & slow
 
     def _dropped(self, q: dict[str, jax.Array], info: CarryInfo) -> jax.Array:
         """The box on the floor, outside a floor target's patch (a box set down on the patch
