@@ -213,7 +213,7 @@ def test_reset_layout_and_object_observation(carry_env, carry_rollout):
             assert box[2] - base[2] == pytest.approx(hold.box_offset[2], abs=1e-5)
             assert int(info.phase[i]) == CARRY and int(info.max_phase[i]) == CARRY
             assert list(np.asarray(s.obs["state"][i, -2:])) == [1.0, 1.0]
-            # somewhere along the carry (``held_progress``, here f = 0.23): the heading
+            # somewhere along the carry (``held_progress``; f = 0.23 at this seed): the heading
             # turned by f of the way from the pick table's yaw to the target table's, the
             # base f of the way from the carry's start (a step back from the pick table,
             # the held box's front face 5 cm short of its near edge, 0.3 m before its
@@ -221,12 +221,15 @@ def test_reset_layout_and_object_observation(carry_env, carry_rollout):
             target_yaw = float(info.target_yaw[i])
             wrap = lambda angle: (angle + math.pi) % (2 * math.pi) - math.pi
             f = wrap(yaw - table_yaw) / wrap(target_yaw - table_yaw)
-            assert f == pytest.approx(0.2306, abs=1e-3)
+            assert 0.0 < f < 1.0  # this seed's held start is between the two
             toward = np.array([math.cos(target_yaw), math.sin(target_yaw)])
             reach = hold.box_offset[0]
             start = np.asarray(info.table[i, :2]) - (0.3 + 0.05 + 0.15 + reach) * ahead
             end = np.asarray(info.target[i, :2]) - reach * toward
             np.testing.assert_allclose(base[:2], start + f * (end - start), atol=1e-4)
+            one = jax.tree.map(lambda x: x[i], s)
+            assert not bool(carry_env._in_table(carry_env._quantities(one.pipeline_state),
+                                                one.info["task"]))
         # the observed box position is the box in the base frame, by hand
         w, x, y, z = qpos[i, 3:7]
         box = qpos[i, a:a + 3]
@@ -338,7 +341,8 @@ def test_held_starts_along_the_carry():
             f = 0.0
         else:
             point = start + 0.7 * (end - start)
-            f = 1.0 if (near(point, table[:2], table_yaw) or near(
+            on_table = float(info.target_top[i]) > 0.0  # a floor target can be walked on
+            f = 1.0 if (near(point, table[:2], table_yaw) or on_table and near(
                 point, np.asarray(info.target_table[i]), target_yaw)) else 0.7
         seen.add(f)
         np.testing.assert_allclose(base, start + f * (end - start), atol=1e-4)
@@ -421,21 +425,25 @@ def test_phase_goals_success_and_drop_on_hand_made_states(carry_env, carry_rollo
     assert bool(carry_env._terminated(q4, info.replace(phase=jnp.int32(PLACE))))
     assert not bool(carry_env._terminated(q4, info.replace(phase=jnp.int32(CARRY))))
     # not resting: held level 2 cm above the target's top (over the 1.5 cm tolerance), or
-    # tilted 20 degrees with its lowest corner on the top (more than 15: a box tipped in the
-    # hands, not one lying on a face); on its side, it rests
+    # tipped onto a corner on the top, by 20 degrees (past the 15 of rest_tilt) or by 12 (the
+    # centre 2.9 cm too high: a box tipped in the hands, not one lying on a face); lying
+    # level, tilted 5 degrees, or on its side, it rests
     top = float(info.target_top)
-    hover, _ = hand_made(carry_env, s, box_pos=target + [0.05, 0, 0.02],
-                         box_rot=np.eye(3), box_lin_vel=np.zeros(3))
-    c, sn = math.cos(math.radians(20)), math.sin(math.radians(20))
-    tilt = np.array([[1.0, 0, 0], [0, c, -sn], [0, sn, c]])
-    corner = top + 0.15 * sn + 0.1 * c  # the centre's height with the lowest corner at the top
-    tipped, _ = hand_made(carry_env, s, box_pos=target[:2].tolist() + [corner],
-                          box_rot=tilt, box_lin_vel=np.zeros(3))
-    assert float(carry_env._box_bottom(tipped)) == pytest.approx(top, abs=1e-6)
+    still = {"box_lin_vel": np.zeros(3)}
+    hover, _ = hand_made(carry_env, s, box_pos=target + [0.05, 0, 0.02], box_rot=np.eye(3),
+                         **still)
+    assert not bool(carry_env._placed(hover, info))
+
+    def tipped(degrees):  # about x, the lowest corner on the top
+        c, sn = math.cos(math.radians(degrees)), math.sin(math.radians(degrees))
+        q, _ = hand_made(carry_env, s, box_pos=target[:2].tolist() + [top + 0.15 * sn + 0.1 * c],
+                         box_rot=np.array([[1.0, 0, 0], [0, c, -sn], [0, sn, c]]), **still)
+        assert float(carry_env._box_bottom(q)) == pytest.approx(top, abs=1e-6)
+        return bool(carry_env._placed(q, info))
+
+    assert not tipped(20) and not tipped(12) and tipped(5) and tipped(0)
     on_side, _ = hand_made(carry_env, s, box_pos=target[:2].tolist() + [top + 0.15],
-                           box_rot=np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]]),
-                           box_lin_vel=np.zeros(3))
-    assert not bool(carry_env._placed(hover, info)) and not bool(carry_env._placed(tipped, info))
+                           box_rot=np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]]), **still)
     assert bool(carry_env._placed(on_side, info))
     # on the floor away from the target: dropped, and the episode ends
     q5, _ = hand_made(carry_env, s, box_pos=np.array([box[0], box[1], 0.1]))

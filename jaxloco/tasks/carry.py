@@ -91,7 +91,8 @@ class LayoutConfig:
     the target, the box over it); between, the base and its heading interpolated. A reverse
     curriculum within the held starts: the near end asks only for putting the box down, the
     far end for the whole carry. A start whose base would come within 0.15 m of a table's
-    footprint begins at the carry's end instead; where the held box would not clear both
+    footprint begins at the carry's end instead (the line cuts the pick table's corner: 15%
+    of stage 0's held starts); where the held box would not clear both
     tables' tops by 1 cm, the held start begins at the carry's start."""
     hold_height: float = 0.22
     """The held box's centre above the base at such a start, m (``holding.holding_pose``
@@ -113,10 +114,10 @@ class PhaseConfig:
     place_tolerance: float = 0.1
     """Success: box centre within this of the target in xy, m, ..."""
     rest_tolerance: float = 0.015
-    """... its bottom within this of the target's top, m, ..."""
+    """... lying on a face: its centre within this of that face's half size above the
+    target's top, m (a box tipped by 12 degrees onto a corner sits 2.9 cm higher), ..."""
     rest_tilt: float = 0.26
-    """... on a face (its most nearly vertical axis within this of the vertical, rad: 15
-    degrees; a box tilted in the hands with a corner near the top does not rest), ..."""
+    """... its most nearly vertical axis within this of the vertical, rad (15 degrees), ..."""
     rest_speed: float = 0.2
     """... and slower than this, m/s."""
     drop_height: float = 0.03
@@ -381,13 +382,17 @@ class CarryTask(ManipulationTask):
         return obj.box_lowest_z(q["box_pos"], q["box_rot"], self.config.layout.box_half_size)
 
     def _placed(self, q: dict[str, jax.Array], info: CarryInfo) -> jax.Array:
-        """The box rests on the target on one of its faces: near its centre, its lowest point
-        at the target's top, a face down (not tilted past ``rest_tilt``), nearly still."""
+        """The box rests on the target on one of its faces: near its centre, a face down (not
+        tilted past ``rest_tilt``) with its centre that face's half size above the target's
+        top (a box tipped on a corner or an edge sits higher), nearly still."""
         ph = self.config.phase
         near = jnp.linalg.norm(q["box_pos"][:2] - info.target[:2]) < ph.place_tolerance
-        resting = jnp.abs(self._box_bottom(q) - info.target_top) < ph.rest_tolerance
-        # rot[2, k]: the box's k-th axis's vertical component
-        flat = jnp.max(jnp.abs(q["box_rot"][2, :])) > math.cos(ph.rest_tilt)
+        # rot[2, k]: the box's k-th axis's vertical component; the most vertical is the one
+        # it would lie along
+        up = jnp.abs(q["box_rot"][2, :])
+        half = jnp.asarray(self.config.layout.box_half_size)[jnp.argmax(up)]
+        resting = jnp.abs(q["box_pos"][2] - half - info.target_top) < ph.rest_tolerance
+        flat = jnp.max(up) > math.cos(ph.rest_tilt)
         slow = jnp.linalg.norm(q["box_lin_vel"]) < ph.rest_speed
         return near & resting & flat & slow
 
