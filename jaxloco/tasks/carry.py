@@ -92,8 +92,8 @@ class LayoutConfig:
     curriculum within the held starts: the near end asks only for putting the box down, the
     far end for the whole carry. A start whose base would come within 0.15 m of a table's
     footprint begins at the carry's end instead (the line cuts the pick table's corner: 15%
-    of stage 0's held starts); where the held box would not clear both
-    tables' tops by 1 cm, the held start begins at the carry's start."""
+    of stage 0's held starts); where the held box would not clear both tables' tops by 1 cm,
+    the held start begins at the carry's start."""
     hold_height: float = 0.22
     """The held box's centre above the base at such a start, m (``holding.holding_pose``
     solves the arms for it; 0.22 m puts a box off a 0.8 m table 0.1 m above where it lay)."""
