@@ -47,16 +47,18 @@ def test_stage_curriculum_rule():
 
 
 def test_episode_summary_by_hand():
-    """Four episodes: 0 succeeds in 3 s (held start), 1 is dropped and fell (counted once, as
-    dropped: the first failure named), 2 falls, 3 times out (held start). Bins by mass:
-    [1, 4) holds 0 and 1, [4, 8] holds 2 and 3 (the last edge is in)."""
-    from jaxloco.evaluation.manipulation import summarize
+    """Four episodes: 0 succeeds in 3 s (held start, 0.9 along the carry), 1 is dropped and
+    fell (counted once, as dropped: the first failure named), 2 falls, 3 times out (held
+    start, 0.1 along). Bins by mass: [1, 4) holds 0 and 1, [4, 8] holds 2 and 3 (the last
+    edge is in); the held starts by thirds of the carry."""
+    from jaxloco.evaluation.manipulation import format_table, summarize
 
     out = {"steps": np.array([150.0, 50.0, 20.0, 500.0]),
            "terminated": np.array([1.0, 1.0, 1.0, 0.0]),
            "succeeded": np.array([1.0, 0.0, 0.0, 0.0]), "max_phase": np.array([4, 3, 0, 3]),
            "success_time": np.array([3.0, -1.0, -1.0, -1.0]),
            "bin": np.array([1.0, 3.0, 4.0, 8.0]), "held": np.array([1.0, 0.0, 0.0, 1.0]),
+           "progress": np.array([0.9, -1.0, -1.0, 0.1]),
            "failed/dropped": np.array([0.0, 1.0, 0.0, 0.0]),
            "failed/fell": np.array([0.0, 1.0, 1.0, 0.0])}
     r = summarize(out, 0.02, ("approach", "grasp", "lift", "carry", "place"),
@@ -72,6 +74,13 @@ def test_episode_summary_by_hand():
     assert (high["episodes"], high["fell_rate"], high["timeout_rate"]) == (2, 0.5, 0.5)
     assert r["held_start"]["episodes"] == 2 and r["held_start"]["success_rate"] == 0.5
     assert r["table_start"]["episodes"] == 2 and r["table_start"]["success_rate"] == 0.0
+    far, middle, near = r["held_by_progress"]
+    assert (far["episodes"], far["success_rate"], far["timeout_rate"]) == (1, 0.0, 1.0)
+    assert middle == {"range": [1 / 3, 2 / 3], "episodes": 0}
+    assert (near["range"], near["episodes"], near["success_rate"]) == ([2 / 3, 1.0], 1, 1.0)
+    table = format_table(r)
+    assert "held 0.00-0.33 |        1     0.0%" in table
+    assert "held 0.67-1.00 |        1   100.0%" in table
     # no held starts (the last stage): no split
     assert "held_start" not in summarize({**out, "held": np.zeros(4)}, 0.02, ("a",) * 5,
                                          ("dropped", "fell"), ("box kg", (1.0, 8.0)))
@@ -202,7 +211,7 @@ def test_reset_layout_and_object_observation(carry_env, carry_rollout):
             assert (box[:2] - base[:2]) @ heading == pytest.approx(0.5, abs=1e-4)
             assert box[2] == pytest.approx(0.9, abs=1e-5)
             np.testing.assert_allclose(box[:2], spot, atol=1e-5)
-            assert int(info.phase[i]) == 0
+            assert int(info.phase[i]) == 0 and float(info.progress[i]) == -1.0
         else:
             # held: the arms in the holding pose, the box where it puts the box (in the base
             # frame), both hands touching it, the carry phase
@@ -222,6 +231,7 @@ def test_reset_layout_and_object_observation(carry_env, carry_rollout):
             wrap = lambda angle: (angle + math.pi) % (2 * math.pi) - math.pi
             f = wrap(yaw - table_yaw) / wrap(target_yaw - table_yaw)
             assert 0.0 < f < 1.0  # this seed's held start is between the two
+            assert float(info.progress[i]) == pytest.approx(f, abs=1e-5)  # and says so
             toward = np.array([math.cos(target_yaw), math.sin(target_yaw)])
             reach = hold.box_offset[0]
             start = np.asarray(info.table[i, :2]) - (0.3 + 0.05 + 0.15 + reach) * ahead
@@ -303,6 +313,10 @@ def test_held_starts_do_not_move_the_stage(carry_env, carry_rollout):
         m = carry_env._task_metrics(q, info, jnp.float32(1.0))
         assert float(m["episode_success_from_table@w"]) == (0.0 if held else 1.0)
         assert float(m["episode_max_phase_from_table@w"]) == (0.0 if held else 1.0)
+        # the held start began 0.23 along the carry: in the first third ("far")
+        assert float(m["episode_success_held_far@w"]) == (1.0 if held else 0.0)
+        assert float(m["episode_success_held_near@w"]) == 0.0
+        assert float(m["episode_success_held_far"]) == 1.0
 
 
 def test_held_starts_along_the_carry():

@@ -63,6 +63,7 @@ def evaluate_episodes(env: Any, policy: NumpyPolicy, episodes: int, seed: int = 
                "succeeded": info.succeeded, "max_phase": info.max_phase,
                "success_time": info.success_time, "bin": getattr(info, env.BIN[0]),
                "held": getattr(info, "held", jnp.zeros(n, bool)),
+               "progress": getattr(info, "progress", -jnp.ones(n)),
                **{f"failed/{k}": v for k, v in failures.items()},
                "mocap_pos": data.mocap_pos[recorded], "mocap_quat": data.mocap_quat[recorded]}
         return out, traj
@@ -118,24 +119,34 @@ def summarize(out: dict[str, np.ndarray], dt: float, phase_names: tuple[str, ...
     held = out.get("held", np.zeros_like(succeeded)).astype(bool)
     if held.any():  # a stage with starts in hand (the carry task's): both kinds apart
         report["held_start"], report["table_start"] = block(held), block(~held)
+        # and the held starts by how far along the carry they began (0: at the pick table)
+        progress = out.get("progress", np.zeros_like(succeeded, dtype=float))
+        report["held_by_progress"] = [
+            {"range": [lo, hi], **block(held & (progress >= lo) & ((progress < hi) | (hi == 1)))}
+            for lo, hi in PROGRESS_THIRDS]
     return report
+
+
+PROGRESS_THIRDS = ((0.0, 1 / 3), (1 / 3, 2 / 3), (2 / 3, 1.0))
 
 
 def format_table(report: dict[str, Any]) -> str:
     failures = report["failures"]
     names = [f[:10] for f in failures]
-    head = (f"{report['bin']:>11} | {'episodes':>8} {'success':>8} {'t succ s':>8} "
+    head = (f"{report['bin']:>14} | {'episodes':>8} {'success':>8} {'t succ s':>8} "
             + " ".join(f"{n:>10}" for n in names) + f" {'t-outs':>8}")
     lines = [head, "-" * len(head)]
     rows = [(f"{r['range'][0]:.2f}-{r['range'][1]:.2f}", r) for r in report["per_bin"]]
     starts = [(k.replace("_", " "), report[k]) for k in ("table_start", "held_start")
               if k in report]
-    for label, r in rows + [("all", report["overall"])] + starts:
+    thirds = [(f"held {r['range'][0]:.2f}-{r['range'][1]:.2f}", r)
+              for r in report.get("held_by_progress", [])]
+    for label, r in rows + [("all", report["overall"])] + starts + thirds:
         if not r["episodes"]:
-            lines.append(f"{label:>11} | {0:8d}")
+            lines.append(f"{label:>14} | {0:8d}")
             continue
         t = r["time_to_success_s"]
-        lines.append(f"{label:>11} | {r['episodes']:8d} {r['success_rate']:8.1%} "
+        lines.append(f"{label:>14} | {r['episodes']:8d} {r['success_rate']:8.1%} "
                      f"{(f'{t:.1f}' if t is not None else '-'):>8} "
                      + " ".join(f"{r[f + '_rate']:10.1%}" for f in failures)
                      + f" {r['timeout_rate']:8.1%}")

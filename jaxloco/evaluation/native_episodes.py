@@ -188,7 +188,7 @@ def evaluate_native_episodes(policy: NumpyPolicy, env, episodes: int, seed: int 
 
     failures = env.FAILURES
     out = {k: np.zeros(episodes) for k in ("steps", "terminated", "succeeded", "max_phase",
-                                           "success_time", "bin", "held")}
+                                           "success_time", "bin", "held", "progress")}
     out.update({f"failed/{k}": np.zeros(episodes) for k in failures})
     recorded, mocaps = [], []
     for e, key in enumerate(jax.random.split(jax.random.PRNGKey(seed), episodes)):
@@ -241,6 +241,7 @@ def evaluate_native_episodes(policy: NumpyPolicy, env, episodes: int, seed: int 
         out["max_phase"][e] = int(info.max_phase)
         out["bin"][e] = float(getattr(info, env.BIN[0]))
         out["held"][e] = bool(getattr(info, "held", False))
+        out["progress"][e] = float(getattr(info, "progress", -1.0))
         if e < record:
             recorded.append(np.array(traj))
             mocaps.append((d.mocap_pos.copy(), d.mocap_quat.copy()))

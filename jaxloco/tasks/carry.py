@@ -186,6 +186,7 @@ class CarryInfo:
     dropped: jax.Array        # [] bool, latched
     success_time: jax.Array   # [] s from reset to success (-1 while not)
     held: jax.Array           # [] bool: the episode started with the box in hand
+    progress: jax.Array       # [] how far along the carry a held start began (0..1); -1: none
 
 
 class CarryTask(ManipulationTask):
@@ -202,7 +203,9 @@ class CarryTask(ManipulationTask):
                     "object_pos", "target_pos", "object_lin_vel", "dropped")
     TASK_METRICS = ("box_to_target", "held_start", "episode_success_from_table",
                     "episode_success_from_table@w", "episode_max_phase_from_table",
-                    "episode_max_phase_from_table@w")
+                    "episode_max_phase_from_table@w", "episode_success_held_far",
+                    "episode_success_held_far@w", "episode_success_held_near",
+                    "episode_success_held_near@w")
     FAILURES = ("dropped", "fell", "into_table")
     BIN = ("box_mass", "box kg", (1.0, 2.75, 4.5, 6.25, 8.0))
 
@@ -267,7 +270,7 @@ class CarryTask(ManipulationTask):
         # A held start: the box in both hands (the arms in the holding pose); the robot steps
         # back where the held box's front face would come within 5 cm of the pick table's
         # near edge (``distance + inset - table_half_x`` ahead of the robot).
-        held = jnp.zeros((), bool)
+        held, f = jnp.zeros((), bool), -jnp.ones(())
         if self.hold is not None:
             held = self._chance(keys[10], lay.held_share, d)
             front = self.hold.box_offset[0] + lay.box_half_size[0]
@@ -328,6 +331,7 @@ class CarryTask(ManipulationTask):
             "target_table": target_table, "target_yaw": target_yaw,
             "box_mass": self._draw(keys[8], lay.box_mass, d),
             "box_friction": self._draw(keys[9], lay.box_friction, d), "held": held,
+            "progress": jnp.where(held, f, -1.0),
         }
         return data.replace(qpos=qpos, mocap_pos=mocap_pos, mocap_quat=mocap_quat), scene
 
@@ -426,7 +430,8 @@ class CarryTask(ManipulationTask):
             target_table=scene["target_table"], target_yaw=scene["target_yaw"],
             box_mass=scene["box_mass"],
             box_friction=scene["box_friction"], succeeded=jnp.zeros((), bool),
-            dropped=jnp.zeros((), bool), success_time=-jnp.ones(()), held=scene["held"])
+            dropped=jnp.zeros((), bool), success_time=-jnp.ones(()), held=scene["held"],
+            progress=scene["progress"])
         return info, self._observe(q, info, sim, sim.last_action, noise_key=None)
 
     def next_curriculum(self, state: State, rng: jax.Array) -> dict[str, jax.Array]:
@@ -536,14 +541,21 @@ class CarryTask(ManipulationTask):
         """The box's distance to the target; the share of envs in a held start; the success
         and furthest phase of the episodes that ended this iteration having started with the
         box on the table (the whole task: ``episode_success`` and ``episode_max_phase`` count
-        the held starts too, which start in the carry phase)."""
+        the held starts too, which start in the carry phase); the success of those that
+        started with it in hand in the first third of the carry ("far" from the target) and
+        in the last third ("near"), to follow the reverse curriculum."""
         table = jnp.where(info.held, 0.0, ended)
+        success = info.succeeded.astype(jnp.float32)
+        far = jnp.where(info.held & (info.progress < 1.0 / 3.0), ended, 0.0)
+        near = jnp.where(info.held & (info.progress >= 2.0 / 3.0), ended, 0.0)
         return {"box_to_target": jnp.linalg.norm(q["box_pos"][:2] - info.target[:2]),
                 "held_start": info.held.astype(jnp.float32),
-                "episode_success_from_table": info.succeeded.astype(jnp.float32),
+                "episode_success_from_table": success,
                 "episode_success_from_table@w": table,
                 "episode_max_phase_from_table": info.max_phase.astype(jnp.float32),
-                "episode_max_phase_from_table@w": table}
+                "episode_max_phase_from_table@w": table,
+                "episode_success_held_far": success, "episode_success_held_far@w": far,
+                "episode_success_held_near": success, "episode_success_held_near@w": near}
 
     def export_meta(self) -> dict[str, Any]:
         lay = self.config.layout
