@@ -10,8 +10,7 @@
 # Runs longer than one call: pass run.checkpoint_envs=false; the run directory comes back as
 # $OUT/run.tar (the newest checkpoint, no TensorBoard events); carry it (e.g. as
 # .carry/run.tar) and set RESUME_TAR=.carry/run.tar on the next call to continue it with
-# train.py --resume. The compile cache comes back as $OUT/jaxcache: copy it to .jaxcache and
-# carry that too when the next call is on a fresh machine.
+# train.py --resume.
 set -u
 start=$(date +%s); budget=${BUDGET:-560}; task=${TASK:-h1_flat}
 left() { echo $(( start + budget - $(date +%s) )); }
@@ -73,13 +72,6 @@ then
     rm -f $OUT/.run.tar; fi
 else
   echo "run.tar not made: no checkpoint under 16 MiB in $run/checkpoints"
-fi
-# The compile cache comes back as $OUT/jaxcache (when under 48 MB; a returned file may have
-# 16 MiB). Put back as .jaxcache and carried, it lets a later lease on the same kind of GPU
-# skip the training step's compile where the program is the same (a resume of the same run).
-cache=$JAXLOCO_COMPILATION_CACHE
-if [ -d "$cache" ] && [ "$(du -sm "$cache" | cut -f1)" -lt 48 ]; then
-  cp -r "$cache" $OUT/.jaxcache && mv $OUT/.jaxcache $OUT/jaxcache
 fi
 echo "training done, $(left) s left"
 if [ $(left) -gt 30 ] && [ -f $run/policy.npz ]; then
