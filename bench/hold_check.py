@@ -82,8 +82,11 @@ def main() -> int:
         z0 = np.asarray(state.pipeline_state.qpos[:, adr + 2])
         ended = np.full(args.envs, np.nan)
         how: list[list[str] | None] = [None] * args.envs
+        # where each start began (the task may move one to the carry's end or start)
+        started = [round(float(p), 3) for p in np.asarray(state.info["task"].progress)]
         row = {"support": support, "env": args.env, "stage": args.stage,
-               "progress": args.progress, "randomization": config.randomization_enabled}
+               "progress": args.progress, "progress_started": started,
+               "randomization": config.randomization_enabled}
         for t in range(1, steps + 1):
             state = step(state, action)
             now = (np.asarray(state.done) > 0) & np.isnan(ended)
