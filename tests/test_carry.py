@@ -28,6 +28,12 @@ from jaxloco.tasks.rewards import Term
 N = 3
 
 
+def _yaw(quat):
+    """The yaw of a (w, x, y, z) quaternion, by hand."""
+    w, x, y, z = quat
+    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
 # ----------------------------------------------------------------- pure functions
 
 
@@ -197,8 +203,7 @@ def test_reset_layout_and_object_observation(carry_env, carry_rollout):
     hold = carry_env.hold
     for i in range(N):
         base, box = qpos[i, :3], qpos[i, a:a + 3]
-        yaw = math.atan2(2 * (qpos[i, 3] * qpos[i, 6] + qpos[i, 4] * qpos[i, 5]),
-                         1 - 2 * (qpos[i, 5] ** 2 + qpos[i, 6] ** 2))
+        yaw = _yaw(qpos[i, 3:7])
         heading = np.array([math.cos(yaw), math.sin(yaw)])
         np.testing.assert_allclose(info.table[i, 2], 0.8, atol=1e-6)
         # where the box lies on the 0.8 m pick table: 0.1 m before its centre, along the
@@ -360,8 +365,7 @@ def test_held_starts_along_the_carry():
                 point, np.asarray(info.target_table[i]), target_yaw)) else 0.7
         seen.add(f)
         np.testing.assert_allclose(base, start + f * (end - start), atol=1e-4)
-        yaw = math.atan2(2 * (qpos[i, 3] * qpos[i, 6] + qpos[i, 4] * qpos[i, 5]),
-                         1 - 2 * (qpos[i, 5] ** 2 + qpos[i, 6] ** 2))
+        yaw = _yaw(qpos[i, 3:7])
         turn = (target_yaw - table_yaw + math.pi) % (2 * math.pi) - math.pi
         np.testing.assert_allclose(unit(yaw), unit(table_yaw + f * turn), atol=1e-5)
         np.testing.assert_allclose(box, base + reach * unit(yaw), atol=1e-5)

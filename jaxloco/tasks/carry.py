@@ -302,22 +302,22 @@ class CarryTask(ManipulationTask):
             # Where along the carry the held start begins (``held_progress``).
             reach, lift = self.hold.box_offset[0], self.hold.box_offset[2]
             end_xy = target_xy - reach * direction
+            along = lambda f: base_xy + f * (end_xy - base_xy)  # noqa: E731
             f = self._draw(keys[11], lay.held_progress, d)
-            point = base_xy + f * (end_xy - base_xy)
-            near = self._in_footprint(point, table_xy, yaw, 0.15) | (
-                ~on_floor & self._in_footprint(point, target_table, target_yaw, 0.15))
+            near = self._in_footprint(along(f), table_xy, yaw, 0.15) | (
+                ~on_floor & self._in_footprint(along(f), target_table, target_yaw, 0.15))
             clears = qpos[2] + lift - half_z > jnp.maximum(top, target_top) + 0.01
             f = jnp.where(clears, jnp.where(near, 1.0, f), 0.0)
-            held_yaw = yaw + f * bearing
-            held_xy = base_xy + f * (end_xy - base_xy)
+            held_yaw, held_xy = yaw + f * bearing, along(f)
+            held_quat = jmath.yaw_quat(held_yaw)
             base_xy = jnp.where(held, held_xy, base_xy)
-            qpos = qpos.at[3:7].set(jnp.where(held, jmath.yaw_quat(held_yaw), qpos[3:7]))
+            qpos = qpos.at[3:7].set(jnp.where(held, held_quat, qpos[3:7]))
             arms = self.ids.qpos_adr[self.hold.joints]
             qpos = qpos.at[arms].set(jnp.where(held, jnp.asarray(self.hold.angles), qpos[arms]))
             ahead = jnp.stack([jnp.cos(held_yaw), jnp.sin(held_yaw)])
             in_hands = jnp.concatenate([held_xy + reach * ahead, (qpos[2] + lift)[None]])
             box_pos = jnp.where(held, in_hands, box_pos)
-            box_quat = jnp.where(held, jmath.yaw_quat(held_yaw), quat)
+            box_quat = jnp.where(held, held_quat, quat)
         qpos = qpos.at[0:2].set(base_xy).at[a:a + 3].set(box_pos).at[a + 3:a + 7].set(box_quat)
         mocap_pos = data.mocap_pos.at[self._table_mocap].set(obj.fixture_mocap_pos(table_xy, top))
         mocap_pos = mocap_pos.at[self._target_mocap].set(
