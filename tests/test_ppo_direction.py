@@ -93,6 +93,44 @@ def test_ppo_update_lowers_the_loss_and_favours_positive_advantages(flat_env, st
     assert d_loss > 0 and d_pos < 0 and d_neg > 0, (d_loss, d_pos, d_neg)
 
 
+# ------------------------------------------------------------------ std ceiling
+
+def test_max_std_holds_every_action_std_under_its_ceiling(flat_env, start):
+    """With a strong entropy bonus every log-std rises in an update; ppo.max_std keeps each
+    at or under log(max_std) after every step, and a run's starting policy is cut to it."""
+    from types import SimpleNamespace
+
+    from jaxloco.config import FieldError
+    from jaxloco.running import warm_start
+
+    _, ts = start
+    traj, _ = synthetic_batch(ts, flat_env)
+
+    def stds(max_std):
+        config = dataclasses.replace(SMALL, num_envs=N, unroll_length=1, num_epochs=2,
+                                     num_minibatches=2, schedule="fixed", entropy_coef=10.0,
+                                     max_std=max_std)
+        params, *_ = jax.jit(make_train(config, flat_env).update)(ts, traj,
+                                                                   jax.random.PRNGKey(2))
+        return np.exp(np.asarray(params["log_std"]))
+
+    assert np.all(stds(0.0) > 1.001)  # no ceiling: up from init_std = 1 on every dimension
+    np.testing.assert_allclose(stds(1.0), 1.0, rtol=1e-6)  # held at the ceiling
+    capped = stds(1.002)
+    assert np.all(capped <= 1.002 * (1 + 1e-6)) and np.max(capped) > 1.0019
+    with pytest.raises(FieldError, match="max_std"):
+        PPOConfig(init_std=1.0, max_std=0.5).validate()
+    # a starting policy's std above the ceiling is cut to it, the others kept
+    file_std = np.linspace(0.5, 3.0, flat_env.action_size).astype(np.float32)
+    actor = SimpleNamespace(weights=[(np.asarray(layer["w"]), np.asarray(layer["b"]))
+                                     for layer in ts.params["actor"]])
+    begun = warm_start.apply(ts, warm_start.Start(policy=actor, log_std=np.log(file_std),
+                                                  obs_count=0.0, provenance={}),
+                             normalize=False, max_std=1.5)
+    np.testing.assert_allclose(np.exp(begun.params["log_std"]), np.minimum(file_std, 1.5),
+                               rtol=1e-6)
+
+
 # ------------------------------------------------------------------ time-out bootstrap
 
 def test_time_out_in_the_rollout_bootstraps_from_the_terminal_observation(flat_env, start):

@@ -65,6 +65,12 @@ class PPOConfig:
     critic_hidden: tuple[int, ...] = (512, 256, 128)
     init_std: float = 1.0
     """Initial action std (learned, state-independent)."""
+    max_std: float = 0.0
+    """A ceiling on each action dimension's std, kept after every update (and on a policy
+    the run starts from); 0: none. Where an action's effect saturates (a command clipped to
+    a range), nothing opposes the entropy bonus and Adam raises that std by a constant step
+    per update without end: a hierarchical g1_carry_box run's command stds reached 40-150
+    in 930 iterations."""
     normalize_observations: bool = True
     asymmetric_critic: bool = True
     """The critic reads the privileged observation; otherwise the policy's."""
@@ -105,6 +111,9 @@ class PPOConfig:
         for name in ("gamma", "gae_lambda"):
             if not 0 <= getattr(self, name) <= 1:
                 raise FieldError(name, getattr(self, name), "a number in [0, 1]")
+        if self.max_std and self.max_std < self.init_std:
+            raise FieldError("max_std", self.max_std,
+                             f"0 (no ceiling) or a number >= init_std = {self.init_std}")
         for name in ("entropy_coef", "value_coef", "reset_capacity", "critic_warmup_iterations"):
             if getattr(self, name) < 0:
                 raise FieldError(name, getattr(self, name), "a number >= 0")
@@ -439,6 +448,9 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
                 updates = dict(updates, log_std=updates["log_std"] * keep,
                                actor=jax.tree.map(lambda u: u * keep, updates["actor"]))
             params = jax.tree.map(lambda p, u: p - lr * u, params, updates)
+            if cfg.max_std:
+                params = dict(params, log_std=jnp.minimum(params["log_std"],
+                                                          np.log(cfg.max_std)))
             stats = dict(stats, kl=kl, grad_norm=optax.global_norm(grads))
             return (params, opt_state, lr), stats
 
@@ -468,6 +480,7 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
         metrics.update({
             "train/learning_rate": lr,
             "train/action_std": jnp.mean(jnp.exp(params["log_std"])),
+            "train/action_std_max": jnp.max(jnp.exp(params["log_std"])),
             "episode/count": finished["count"],
             "episode/return": finished["return"] / count,
             "episode/length_s": finished["length"] / count * env.dt,

@@ -328,7 +328,8 @@ def _train(config: ExperimentConfig, run_dir: Path, env: Any, trainer: Any,
             programs["init"] = jax.jit(trainer.init)
         state = programs["init"](jax.random.PRNGKey(config.run.seed))
         if start is not None:
-            state = warm_start.apply(state, start, config.ppo.normalize_observations)
+            state = warm_start.apply(state, start, config.ppo.normalize_observations,
+                                     config.ppo.max_std)
         state = trainer.place(state)
         if trainer.mesh is None:  # committed to its device, as a restored state is: one
             state = jax.device_put(state, jax.devices()[0])  # program (and cache entry) for both
