@@ -143,6 +143,12 @@ def main() -> int:
     if args.compilation_cache:
         experiment.enable_compilation_cache(str(args.compilation_cache))
     device = jax.devices()[0]
+    if "light" in args.resets:  # before anything is measured, not after the first env's rows
+        for env_name in args.env:
+            config = cfglib.override(experiment.default_config(env_name), args.overrides)
+            if not experiment.build_env(config).light_autoreset:
+                raise SystemExit(f"error: {env_name} has no light auto-resets; compare it with "
+                                 "--resets placed")
     results, raw = [], {}
     counts = args.devices or [None]
     for precision, env_name, n, d, resets in itertools.product(
@@ -153,8 +159,6 @@ def main() -> int:
         ppo = dataclasses.replace(config.ppo, num_envs=total)
         env = experiment.build_env(config)
         if resets is not None:
-            if resets == "light" and not env.light_autoreset:
-                raise SystemExit(f"error: {env_name} has no light auto-resets")
             env.light_autoreset = resets == "light"
         row = {"env": env_name, "resets": "light" if env.light_autoreset else "placed",
                "num_envs": total, "precision": precision,
