@@ -44,8 +44,9 @@ def g1_manipulation(config_class, rewards, episode_length_s: float):
 # to 0.7 on g1_rough. Isaac Lab's Franka lift uses 0.006, its Allegro in-hand cube 0.002.
 # No std above its start (max_std 1.0): in hierarchical mode the commands are clipped to the
 # walker's ranges, and with 0.003 the hierarchical g1_carry_box run's three command stds still
-# rose to 40-150 in 930 iterations (bang-bang random commands; no table start got past the
-# grasp phase), its arms' to 1.3-2.1; the end-to-end run's reached 1.8 on arm joints.
+# rose to 40-150 in 930 iterations (bang-bang random commands; a few table starts reached the
+# grasp phase, none succeeded), its arms' to 1.3-2.1; the end-to-end run's reached 1.8 on arm
+# joints.
 MANIPULATION_PPO = MappingProxyType({"num_envs": 8192, "num_iterations": 6000,
                                      "entropy_coef": 0.003, "max_std": 1.0})
 

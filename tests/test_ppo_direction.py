@@ -118,8 +118,9 @@ def test_max_std_holds_every_action_std_under_its_ceiling(flat_env, start):
     np.testing.assert_allclose(stds(1.0), 1.0, rtol=1e-6)  # held at the ceiling
     capped = stds(1.002)
     assert np.all(capped <= 1.002 * (1 + 1e-6)) and np.max(capped) > 1.0019
-    with pytest.raises(FieldError, match="max_std"):
-        PPOConfig(init_std=1.0, max_std=0.5).validate()
+    for bad in (0.5, float("nan")):
+        with pytest.raises(FieldError, match="max_std"):
+            PPOConfig(init_std=1.0, max_std=bad).validate()
     # a starting policy's std above the ceiling is cut to it, the others kept
     file_std = np.linspace(0.5, 3.0, flat_env.action_size).astype(np.float32)
     actor = SimpleNamespace(weights=[(np.asarray(layer["w"]), np.asarray(layer["b"]))

@@ -321,9 +321,10 @@ def test_lean_run_resumes(tmp_path):
 
 def test_init_from_starts_the_actor_and_warms_the_critic(straight_run, tmp_path):
     """run.init_from (here a run directory: its policy.npz) puts the file's actor, action std
-    and observation normaliser into a fresh run; during ppo.critic_warmup_iterations only the
-    critic moves while Adam's moments of the actor's gradients fill, then the actor learns
-    too. Checked on the run's own checkpoints (iterations 2 and 4) and its export."""
+    (cut to the run's ppo.max_std) and observation normaliser into a fresh run; during
+    ppo.critic_warmup_iterations only the critic moves while Adam's moments of the actor's
+    gradients fill, then the actor learns too. Checked on the run's own checkpoints
+    (iterations 2 and 4) and its export."""
     import hashlib
 
     from jaxloco.learning.ppo import make_train
@@ -331,8 +332,13 @@ def test_init_from_starts_the_actor_and_warms_the_critic(straight_run, tmp_path)
 
     source_file = straight_run[0] / "policy.npz"
     source = NumpyPolicy.load(source_file)
+    with np.load(source_file) as f:
+        file_std = np.exp(f["log_std"])
+    # a ceiling between the file's stds: the run cuts those above it (ppo.max_std reaches
+    # warm_start through experiment.run)
+    ceiling = float(np.median(file_std))
     config = tiny_config(f"run.init_from={straight_run[0]}", "ppo.critic_warmup_iterations=2",
-                         "run.seed=5")
+                         "run.seed=5", "ppo.init_std=0.5", f"ppo.max_std={ceiling}")
     run_dir = tmp_path / "tuned"
     experiment.run(config, run_dir, quiet=True)
     trainer = make_train(config.ppo, experiment.build_env(config))
@@ -345,8 +351,9 @@ def test_init_from_starts_the_actor_and_warms_the_critic(straight_run, tmp_path)
     for (w, b), layer in zip(source.weights, warm.params["actor"]):  # frozen in the warm-up
         np.testing.assert_array_equal(layer["w"], w)
         np.testing.assert_array_equal(layer["b"], b)
-    with np.load(source_file) as f:
-        np.testing.assert_array_equal(warm.params["log_std"], f["log_std"])
+    assert np.min(file_std) < ceiling < np.max(file_std)
+    np.testing.assert_allclose(np.exp(warm.params["log_std"]), np.minimum(file_std, ceiling),
+                               rtol=1e-6)
     assert warm.lr == np.float32(config.ppo.learning_rate)  # the adaptive schedule waits too
     biggest = lambda tree: max(float(jnp.max(jnp.abs(x))) for x in jax.tree.leaves(tree))
     adam = warm.opt_state[1]  # (clip_by_global_norm, scale_by_adam)

@@ -68,9 +68,9 @@ class PPOConfig:
     max_std: float = 0.0
     """A ceiling on each action dimension's std, kept after every update (and on a policy
     the run starts from); 0: none. Where an action's effect saturates (a command clipped to
-    a range), nothing opposes the entropy bonus and Adam raises that std by a constant step
-    per update without end: a hierarchical g1_carry_box run's command stds reached 40-150
-    in 930 iterations."""
+    a range), nothing opposes the entropy bonus and Adam raises that log-std by a near-constant
+    step per update without end: a hierarchical g1_carry_box run's command stds reached
+    40-150 in 930 iterations."""
     normalize_observations: bool = True
     asymmetric_critic: bool = True
     """The critic reads the privileged observation; otherwise the policy's."""
@@ -111,7 +111,7 @@ class PPOConfig:
         for name in ("gamma", "gae_lambda"):
             if not 0 <= getattr(self, name) <= 1:
                 raise FieldError(name, getattr(self, name), "a number in [0, 1]")
-        if self.max_std and self.max_std < self.init_std:
+        if self.max_std and not self.max_std >= self.init_std:  # nan fails too
             raise FieldError("max_std", self.max_std,
                              f"0 (no ceiling) or a number >= init_std = {self.init_std}")
         for name in ("entropy_coef", "value_coef", "reset_capacity", "critic_warmup_iterations"):
@@ -450,7 +450,7 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
             params = jax.tree.map(lambda p, u: p - lr * u, params, updates)
             if cfg.max_std:
                 params = dict(params, log_std=jnp.minimum(params["log_std"],
-                                                          np.log(cfg.max_std)))
+                                                          np.float32(np.log(cfg.max_std))))
             stats = dict(stats, kl=kl, grad_norm=optax.global_norm(grads))
             return (params, opt_state, lr), stats
 

@@ -105,10 +105,11 @@ def load(path: str | Path, env: Any, actor_hidden: tuple[int, ...], normalize: b
 
 def apply(state: Any, start: Start, normalize: bool, max_std: float = 0.0) -> Any:
     """``state`` (a fresh TrainState on the host or one device) with the file's actor, action
-    std (under the run's ``ppo.max_std``, if it has one) and, when the run normalises observations, its observation normaliser. The
-    normaliser keeps adapting as in any run: it counts the file's statistics as the samples
-    they stand for (``obs_count``, or ``env_steps`` in files older than it), so the new
-    env's observations shift them only as fast as they would have in that run."""
+    std (under the run's ``ppo.max_std``, if it has one) and, when the run normalises
+    observations, its observation normaliser. The normaliser keeps adapting as in any run: it
+    counts the file's statistics as the samples they stand for (``obs_count``, or
+    ``env_steps`` in files older than it), so the new env's observations shift them only as
+    fast as they would have in that run."""
     actor = [{"w": jnp.asarray(w), "b": jnp.asarray(b)} for w, b in start.policy.weights]
     log_std = start.log_std if not max_std else np.minimum(start.log_std, np.log(max_std))
     params = dict(state.params, actor=actor, log_std=jnp.asarray(log_std, jnp.float32))
