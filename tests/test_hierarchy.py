@@ -86,6 +86,24 @@ def test_held_start_action_covers_the_task_joints_only(hier_env):
     assert not np.any(np.asarray(hier_env._start_action({"held": jnp.bool_(False)})))
 
 
+def test_task_joints_may_be_a_union_of_groups(hier_env, walker_file):
+    """hierarchy.task_joints=torso+arms gives the task policy the waist too (the walker
+    would bend it); an unknown group is named."""
+    robot, cfg = hier_env.robot, hier_env.config
+    both = robot.group_mask("torso+arms")
+    np.testing.assert_array_equal(both, np.maximum(robot.group_mask("torso"),
+                                                   robot.group_mask("arms")))
+    walker = Walker.load(walker_file, robot, HierarchyConfig(walker=str(walker_file),
+                                                             task_joints="torso+arms"),
+                         cfg.ctrl_dt, cfg.physics.timestep)
+    assert walker.action_size == 3 + 3 + 14
+    np.testing.assert_array_equal(walker.task_index, np.flatnonzero(both))
+    with pytest.raises(ValueError, match="task_joints: robot g1 has no joint group 'hands'"):
+        Walker.load(walker_file, robot, HierarchyConfig(walker=str(walker_file),
+                                                        task_joints="arms+hands"),
+                    cfg.ctrl_dt, cfg.physics.timestep)
+
+
 def test_walker_observation_is_the_velocity_tasks(hier_env, walk_env, hier_step):
     """On the hierarchical env's state, the walker's observation equals what g1_flat's
     _observe builds for that state and command, bit for bit; the legs' actions equal the

@@ -145,13 +145,15 @@ class Robot:
         return np.asarray(getattr(self, field), np.float32)
 
     def group_mask(self, group: str) -> np.ndarray:
-        """[J] float mask of a joint group ("all": every joint)."""
+        """[J] float mask of a joint group ("all": every joint; "torso+arms": the union)."""
         if group == "all":
             return np.ones(self.num_joints, np.float32)
-        if group not in self.groups:
-            raise KeyError(f"robot {self.name} has no joint group {group!r}; it has "
+        names = group.split("+")
+        unknown = [g for g in names if g not in self.groups]
+        if unknown:
+            raise KeyError(f"robot {self.name} has no joint group {unknown[0]!r}; it has "
                            f"{', '.join(sorted(self.groups))}")
-        members = set(self.groups[group])
+        members = {j for g in names for j in self.groups[g]}
         return np.array([n in members for n in self.joint_names], dtype=np.float32)
 
     def foot_site(self, foot: int) -> str:
