@@ -56,6 +56,12 @@ def hier_env(walker_file):
 
 
 @pytest.fixture(scope="module")
+def carry_nominal():
+    """The end-to-end carry env's nominal action."""
+    return get_task("g1_carry_box").make().nominal_action
+
+
+@pytest.fixture(scope="module")
 def hier_step(hier_env):
     """One reset and two steps of a random task action (the compiled step is shared)."""
     reset, step = jax.jit(hier_env.reset), jax.jit(hier_env.step)
@@ -84,6 +90,21 @@ def test_held_start_action_covers_the_task_joints_only(hier_env):
     np.testing.assert_array_equal(start[arms], hold[arms])
     assert not np.any(start[~arms])
     assert not np.any(np.asarray(hier_env._start_action({"held": jnp.bool_(False)})))
+
+
+def test_nominal_action_is_a_standing_command_and_the_hold(hier_env, carry_nominal):
+    """Where a fresh task policy's mean starts (ppo.init_at_nominal): a zero command (the
+    walker stands) and the arms' hold action, as a held start begins; end to end, the whole
+    hold action (the waist's support included)."""
+    nominal = hier_env.nominal_action
+    assert nominal.shape == (hier_env.action_size,) and not np.any(nominal[:3])
+    start = np.asarray(hier_env._start_action({"held": jnp.bool_(True)}))
+    np.testing.assert_array_equal(nominal[3:], start[hier_env.walker.task_index])
+    robot = hier_env.robot
+    hold = hier_env.hold.action(np.asarray(robot.default_pose), robot.action_scale,
+                                robot.num_joints)
+    np.testing.assert_array_equal(carry_nominal, hold)
+    assert np.any(nominal[3:]) and np.any(hold[robot.group_mask("torso") > 0])
 
 
 def test_task_joints_may_be_a_union_of_groups(hier_env, walker_file):

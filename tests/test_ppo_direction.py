@@ -132,6 +132,36 @@ def test_max_std_holds_every_action_std_under_its_ceiling(flat_env, start):
                                rtol=1e-6)
 
 
+def test_a_fresh_actor_starts_at_the_envs_nominal_action(flat_env, start):
+    """ppo.init_at_nominal: the actor's output bias is the env's nominal_action (the same
+    weights otherwise, so its mean starts within 1% of it); without one, or switched off, the
+    init is unchanged; a nominal action of the wrong size is refused."""
+
+    class WithNominal:
+        def __init__(self, nominal):
+            self.nominal_action = nominal
+
+        def __getattr__(self, name):
+            return getattr(flat_env, name)
+
+    _, ts = start
+    nominal = np.linspace(-1.0, 1.0, flat_env.action_size).astype(np.float32)
+    init = lambda env, cfg=SMALL: jax.jit(make_train(cfg, env).init)(jax.random.PRNGKey(0))
+    begun = init(WithNominal(nominal))
+    for layer, fresh in zip(begun.params["actor"], ts.params["actor"]):
+        np.testing.assert_array_equal(layer["w"], fresh["w"])
+    np.testing.assert_array_equal(begun.params["actor"][-1]["b"], nominal)
+    np.testing.assert_array_equal(begun.params["actor"][0]["b"], ts.params["actor"][0]["b"])
+    obs = jax.random.normal(jax.random.PRNGKey(3), (8, flat_env.observation_size["state"][0]))
+    mean = policy_apply(begun.params, begun.policy_norm, obs)
+    np.testing.assert_allclose(mean, np.broadcast_to(nominal, mean.shape), atol=0.01)
+    off = dataclasses.replace(SMALL, init_at_nominal=False)
+    np.testing.assert_array_equal(init(WithNominal(nominal), off).params["actor"][-1]["b"],
+                                  ts.params["actor"][-1]["b"])
+    with pytest.raises(ValueError, match="nominal_action has shape"):
+        make_train(SMALL, WithNominal(nominal[:-1]))
+
+
 # ------------------------------------------------------------------ time-out bootstrap
 
 def test_time_out_in_the_rollout_bootstraps_from_the_terminal_observation(flat_env, start):

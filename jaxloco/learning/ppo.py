@@ -71,6 +71,11 @@ class PPOConfig:
     a range), nothing opposes the entropy bonus and Adam raises that log-std by a near-constant
     step per update without end: a hierarchical g1_carry_box run's command stds reached
     40-150 in 930 iterations."""
+    init_at_nominal: bool = True
+    """A fresh actor's output bias is the env's ``nominal_action`` where it has one (the carry
+    task: the arms holding the box), so that the policy's mean starts there; otherwise, and
+    when false, the bias is PyTorch's small uniform one (the mean starts near zero, the
+    default pose)."""
     normalize_observations: bool = True
     asymmetric_critic: bool = True
     """The critic reads the privileged observation; otherwise the policy's."""
@@ -283,6 +288,10 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
     else:
         policy_size = critic_size = obs_sizes
     act_size = env.action_size
+    nominal = getattr(env, "nominal_action", None) if cfg.init_at_nominal else None
+    if nominal is not None and np.shape(nominal) != (act_size,):
+        raise ValueError(f"the env's nominal_action has shape {np.shape(nominal)}, its "
+                         f"action_size is {act_size}")
     optimizer = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.scale_by_adam())
     protocol.check(env)
     v_reset, v_step = jax.vmap(env.reset), jax.vmap(env.step)
@@ -323,8 +332,11 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
 
     def init(rng: jax.Array) -> TrainState:
         k_actor, k_critic, k_env, k_phase, rng = jax.random.split(rng, 5)
+        actor = nn.mlp_init(k_actor, (policy_size, *cfg.actor_hidden, act_size), 0.01)
+        if nominal is not None:
+            actor[-1] = dict(actor[-1], b=jnp.asarray(nominal, jnp.float32))
         params = {
-            "actor": nn.mlp_init(k_actor, (policy_size, *cfg.actor_hidden, act_size), 0.01),
+            "actor": actor,
             "critic": nn.mlp_init(k_critic, (critic_size, *cfg.critic_hidden, 1)),
             "log_std": jnp.full((act_size,), jnp.log(cfg.init_std), jnp.float32),
         }

@@ -13,6 +13,8 @@ Every jaxloco env (``jaxloco.sim.env.RobotEnv`` and the tasks on it) implements 
 - ``curriculum_state(state) -> dict`` and ``reset_with_curriculum(rng, curriculum) -> State``:
   what an env's next episode inherits, and a fresh episode from it (lean checkpoints).
 - ``observation_size`` (``{"state": (D,), "privileged_state": (C,)}``), ``action_size``, ``dt``.
+- optional: ``nominal_action`` ([A] array or None): where a fresh policy's mean action starts
+  (``PPOConfig.init_at_nominal``); absent or None: near zero.
 """
 
 from __future__ import annotations

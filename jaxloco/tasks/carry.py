@@ -335,19 +335,34 @@ class CarryTask(ManipulationTask):
         }
         return data.replace(qpos=qpos, mocap_pos=mocap_pos, mocap_quat=mocap_quat), scene
 
-    def _start_action(self, scene: dict[str, jax.Array]) -> jax.Array | None:
-        """A held start begins as if the hold action had been sent already: an action
-        delay's first applied action and the observed last action hold the box, not the
-        default pose's arms-down targets. In hierarchical mode only the task's joints (the
-        arms) start so: the walker drives the rest (the waist too, without its support)."""
+    def _joint_hold(self) -> np.ndarray | None:
+        """[J] the joint action that holds the box still (``Hold.action``); in hierarchical
+        mode only the task's joints' entries (the walker drives the rest, the waist too
+        unless it is a task joint, without its support). None without held starts."""
         if self.hold is None:
             return None
         robot = self.robot
         hold = self.hold.action(np.asarray(robot.default_pose), robot.action_scale,
                                 robot.num_joints)
-        if self.walker is not None:
-            hold = hold * self.walker.mask
-        return jnp.where(scene["held"], jnp.asarray(hold), 0.0)
+        return hold if self.walker is None else hold * self.walker.mask
+
+    @property
+    def nominal_action(self) -> np.ndarray | None:
+        """[A] the policy action that holds the box still: where a fresh policy's mean starts
+        (``ppo.init_at_nominal``), so that it holds a box it starts with and reaches for one
+        on a table with its hands a box's width apart, not with its arms down. Hierarchical
+        mode: a zero (standing) command and the task joints' hold."""
+        hold = self._joint_hold()
+        if hold is None or self.walker is None:
+            return hold
+        return np.concatenate([np.zeros(3, np.float32), hold[self.walker.task_index]])
+
+    def _start_action(self, scene: dict[str, jax.Array]) -> jax.Array | None:
+        """A held start begins as if the hold action had been sent already: an action
+        delay's first applied action and the observed last action hold the box, not the
+        default pose's arms-down targets (``_joint_hold``)."""
+        hold = self._joint_hold()
+        return None if hold is None else jnp.where(scene["held"], jnp.asarray(hold), 0.0)
 
     def _task_model(self, model: mjx.Model, info: CarryInfo) -> mjx.Model:
         box = self.box
