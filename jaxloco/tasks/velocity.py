@@ -14,6 +14,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from brax.envs.base import State
 from flax import struct
 from mujoco import mjx
@@ -25,6 +26,29 @@ from jaxloco.sim.env import RobotEnv, SimConfig, SimInfo
 from jaxloco.tasks import curriculum
 from jaxloco.tasks import rewards as R
 from jaxloco.tasks.rewards import Term
+
+
+@dataclasses.dataclass(frozen=True)
+class UpperBodyConfig:
+    """Episodes in which a joint group (the arms) follows random targets instead of the policy,
+    with a payload on each of its end links: a walker for the hierarchical tasks, whose task
+    policy takes the arms and puts a box in the hands (HOMIE's and AMO's lower-body
+    training). Off by default (``share`` 0: nothing of it is traced)."""
+
+    share: float = 0.0
+    """Share of episodes so driven, drawn at reset; 0: none."""
+    joints: str = "arms"
+    """The joint group (a robot's group, or a union such as torso+arms)."""
+    reach: float = 0.5
+    """Each target is drawn uniformly between default + reach x (soft limit - default) on
+    either side, in each joint."""
+    resample_time: float = 2.0
+    """Seconds between targets; the first is drawn at reset, from the default pose."""
+    ramp_time: float = 0.5
+    """Seconds over which the joints' targets move, linearly, from the last target to the new."""
+    payload: tuple[float, float] = (0.0, 0.0)
+    """Mass added to each end link of the group (the bodies of its joints that no other of
+    its joints moves: the G1's wrists), kg, drawn per episode in those episodes."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -170,6 +194,18 @@ class VelocityConfig(SimConfig):
     termination: TerminationConfig = TerminationConfig()
     height_scan: HeightScanConfig = HeightScanConfig()
     curriculum: CurriculumConfig = CurriculumConfig()
+    upper_body: UpperBodyConfig = UpperBodyConfig()
+
+
+@struct.dataclass
+class UpperBody:
+    """Per-env state of the upper-body targets (``UpperBodyConfig``)."""
+
+    on: jax.Array                 # [] bool: this episode's group follows the targets
+    start: jax.Array              # [J] the action the ramp starts from (0 at reset)
+    goal: jax.Array               # [J] the latest target, as a joint action
+    time: jax.Array               # [] s since it was drawn
+    payload: jax.Array            # [E] kg on each end link
 
 
 @struct.dataclass
@@ -184,6 +220,7 @@ class VelocityInfo:
     feet_contact_time: jax.Array  # [F] s on the ground of the current stance
     command_range_x: jax.Array    # [2] this env's v_x range (command curriculum)
     track_sum: jax.Array          # [] sum of track_lin_vel_xy_exp over the episode
+    upper: UpperBody | None = None  # the upper-body targets; None when they are off
 
 
 class VelocityTask(RobotEnv):
@@ -205,11 +242,99 @@ class VelocityTask(RobotEnv):
             ("feet_air_time", feet), ("feet_contact_time", feet), ("base_height", 1),
         )
         self.max_init_level = config.curriculum.max_init_level
+        self._upper = self._upper_body_setup(config.upper_body)
         if config.termination.torso_contact and len(self.ids.torso_geoms) == 0:
             raise ValueError(f"robot {self.robot.name}: {self.robot.torso_body} has no box, "
                              "capsule or sphere collision shape, so env.termination."
                              "torso_contact cannot see it touch the ground")
         R.check_table(config.rewards, set(self._signal_names()))
+
+    # ----------------------------------------------------------------- upper body
+
+    def _upper_body_setup(self, cfg: UpperBodyConfig) -> dict[str, Any] | None:
+        """The fixed arrays of the upper-body targets, or None when they are off."""
+        if not 0.0 <= cfg.share <= 1.0:
+            raise ValueError(f"upper_body.share {cfg.share}: a share in [0, 1]")
+        if cfg.share == 0.0:
+            return None
+        if not (0.0 < cfg.reach <= 1.0 and cfg.resample_time > 0 and cfg.ramp_time > 0
+                and 0.0 <= cfg.payload[0] <= cfg.payload[1]):
+            raise ValueError(f"upper_body: reach {cfg.reach} must be in (0, 1], resample_time "
+                             f"{cfg.resample_time} and ramp_time {cfg.ramp_time} positive, "
+                             f"payload {tuple(cfg.payload)} a range of masses >= 0")
+        try:
+            mask = self.robot.group_mask(cfg.joints)
+        except KeyError as err:
+            raise ValueError(f"upper_body.joints: {err.args[0]}") from None
+        joints = np.flatnonzero(mask)
+        m = self.mj_model
+        bodies = {int(m.jnt_bodyid[m.joint(self.robot.joint_names[j]).id]) for j in joints}
+        # an end link: a body of the group that is no other body's ancestor in the group
+        ancestors = set()
+        for b in bodies:
+            p = int(m.body_parentid[b])
+            while p > 0:
+                ancestors.add(p)
+                p = int(m.body_parentid[p])
+        ends = np.array(sorted(bodies - ancestors))
+        default, scale = np.asarray(self.robot.default_pose), self.robot.action_scale
+        lo = default + cfg.reach * (self.ids.soft_lower - default)
+        hi = default + cfg.reach * (self.ids.soft_upper - default)
+        return {"mask": jnp.asarray(mask > 0), "ends": ends,
+                "low": jnp.asarray(np.where(mask > 0, (lo - default) / scale, 0.0), jnp.float32),
+                "high": jnp.asarray(np.where(mask > 0, (hi - default) / scale, 0.0), jnp.float32)}
+
+    def _upper_goal(self, rng: jax.Array) -> jax.Array:
+        u = self._upper
+        return jax.random.uniform(rng, u["low"].shape, minval=u["low"], maxval=u["high"])
+
+    def _upper_reset(self, rng: jax.Array) -> UpperBody | None:
+        if self._upper is None:
+            return None
+        cfg = self.config.upper_body
+        k_on, k_goal, k_mass = jax.random.split(rng, 3)
+        n = len(self._upper["ends"])
+        return UpperBody(
+            on=jax.random.uniform(k_on) < cfg.share, start=jnp.zeros(self.robot.num_joints),
+            goal=self._upper_goal(k_goal), time=jnp.zeros(()),
+            payload=jax.random.uniform(k_mass, (n,), minval=cfg.payload[0],
+                                       maxval=cfg.payload[1]))
+
+    def _upper_target(self, upper: UpperBody) -> jax.Array:
+        """[J] the group's joint action now: the ramp from ``start`` to ``goal``."""
+        w = jnp.clip(upper.time / self.config.upper_body.ramp_time, 0.0, 1.0)
+        return upper.start + w * (upper.goal - upper.start)
+
+    def _upper_next(self, upper: UpperBody | None, rng: jax.Array) -> UpperBody | None:
+        """The targets after one control step: a new goal every ``resample_time``."""
+        if upper is None:
+            return None
+        cfg, dt = self.config.upper_body, self.config.ctrl_dt
+        time = upper.time + dt
+        new = time >= cfg.resample_time - dt / 2  # float sums of dt fall short of it
+        return upper.replace(start=jnp.where(new, self._upper_target(upper), upper.start),
+                             goal=jnp.where(new, self._upper_goal(rng), upper.goal),
+                             time=jnp.where(new, 0.0, time))
+
+    def _joint_action(self, state: State, action: jax.Array) -> jax.Array:
+        """The policy's action, with the upper-body group's entries replaced by the targets'
+        in the episodes they drive."""
+        upper = state.info["task"].upper
+        if upper is None:
+            return action
+        return jnp.where(upper.on & self._upper["mask"], self._upper_target(upper), action)
+
+    def _task_model(self, model: mjx.Model, info: VelocityInfo) -> mjx.Model:
+        """The payload on the group's end links (their inertia scaled with their mass)."""
+        upper = info.upper
+        if upper is None or self.config.upper_body.payload[1] == 0.0:
+            return model
+        ends = self._upper["ends"]
+        added = jnp.where(upper.on, upper.payload, 0.0)
+        mass = model.body_mass[ends]
+        return model.replace(
+            body_mass=model.body_mass.at[ends].add(added),
+            body_inertia=model.body_inertia.at[ends].multiply(((mass + added) / mass)[:, None]))
 
     # ----------------------------------------------------------------- curricula
 
@@ -253,7 +378,8 @@ class VelocityTask(RobotEnv):
             command=command, heading=heading, standing=standing,
             command_time_left=jnp.asarray(self.config.commands.resample_time, jnp.float32),
             feet_air_time=jnp.zeros(feet), feet_contact_time=jnp.zeros(feet),
-            command_range_x=cur["command_range_x"], track_sum=jnp.zeros(()))
+            command_range_x=cur["command_range_x"], track_sum=jnp.zeros(()),
+            upper=self._upper_reset(jax.random.fold_in(rng, 1)))
         info = info.replace(command=self._heading_command(info, q["yaw"]))
         return info, self._observe(data, q, info, sim, sim.last_action, noise_key=None)
 
@@ -286,7 +412,8 @@ class VelocityTask(RobotEnv):
             command=jnp.where(resample, new_cmd, info.command),
             heading=jnp.where(resample, new_heading, info.heading),
             standing=jnp.where(resample, new_standing, info.standing),
-            command_time_left=jnp.where(resample, cfg.commands.resample_time, time_left))
+            command_time_left=jnp.where(resample, cfg.commands.resample_time, time_left),
+            upper=self._upper_next(info.upper, jax.random.fold_in(rng, 1)))
         info = info.replace(command=self._heading_command(info, q["yaw"]))
         obs = self._observe(data, q, info, sim, action,
                             noise_key=k_noise if cfg.noise.enabled else None)
