@@ -10,8 +10,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxloco.evaluation.sim2sim import NativeRobot
 from jaxloco.tasks import get_task
 from jaxloco.tasks.velocity import UpperBody, UpperBodyConfig
+from manipulation_helpers import near_zero_policy
 
 J = 29
 
@@ -115,3 +117,16 @@ def test_off_by_default_and_bad_settings_refused(walker_env):
         with pytest.raises(ValueError, match=field):
             get_task("g1_walker").make(changed)
     assert UpperBodyConfig().share == 0.0
+
+
+def test_a_deployment_holds_the_groups_joints_at_default(walker_env, tmp_path):
+    """The exported file names the joints the policy did not drive in training; the native
+    runner (eval --backend mujoco, sim-to-sim) holds them at the default pose's targets."""
+    policy = near_zero_policy(walker_env, tmp_path / "p.npz", "g1_walker")
+    arms = np.flatnonzero(walker_env.robot.group_mask("arms"))
+    assert policy.meta["upper_body"] == {"joints": arms.tolist(), "share": 1.0}
+    assert get_task("g1_flat").make().export_meta()["upper_body"] is None
+    native = NativeRobot(policy, model=walker_env.mj_model)
+    native.reset()
+    native.step(np.zeros(3))
+    assert not np.any(native.last_action[arms]) and np.any(native.last_action)

@@ -565,4 +565,9 @@ class VelocityTask(RobotEnv):
                              "value": "clip(base_z - ground_z(point) - offset, -clip, clip); "
                                       "points on a yaw-aligned grid around the base, y fastest"}
                             if hs.enabled else None),
+            # joints that followed the upper-body targets, not this policy, in training: a
+            # deployment of this policy alone holds them at the default pose (action 0)
+            "upper_body": ({"joints": np.flatnonzero(self._upper["mask"]).tolist(),
+                            "share": self.config.upper_body.share}
+                           if self._upper is not None else None),
         }
