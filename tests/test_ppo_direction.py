@@ -132,17 +132,60 @@ def test_max_std_holds_every_action_std_under_its_ceiling(flat_env, start):
                                rtol=1e-6)
 
 
+class Dressed:
+    """An env with extra attributes (the protocol's optional ones) over another's."""
+
+    def __init__(self, env, **attributes):
+        self._env = env
+        self.__dict__.update(attributes)
+
+    def __getattr__(self, name):
+        return getattr(self._env, name)
+
+
+def test_unused_actions_get_no_gradient_and_export_as_zeros(flat_env, start, tmp_path):
+    """An env's unused_actions (g1_walker's arms) are left out of the log-probability, the
+    entropy and the KL: under a strong entropy bonus the used dimensions' stds rise and the
+    unused ones', and their output weights, stay as they were; the exported file outputs
+    exactly 0 for them; a mask of the wrong size is refused."""
+    from jaxloco.deployment.export import export_policy
+    from jaxloco.deployment.numpy_policy import NumpyPolicy
+    from jaxloco.learning.normalizer import Normalizer
+
+    _, ts = start
+    unused = np.arange(flat_env.action_size) >= flat_env.action_size // 2
+    env = Dressed(flat_env, unused_actions=unused)
+    traj, _ = synthetic_batch(ts, flat_env)
+    used = ~unused
+    traj = traj.replace(log_prob=nn.gaussian_log_prob(traj.mean[..., used],
+                                                      ts.params["log_std"][used],
+                                                      traj.action[..., used]))
+    config = dataclasses.replace(SMALL, num_envs=N, unroll_length=1, num_epochs=2,
+                                 num_minibatches=2, schedule="fixed", entropy_coef=10.0)
+    params, *_ = jax.jit(make_train(config, env).update)(ts, traj, jax.random.PRNGKey(2))
+    std = np.exp(np.asarray(params["log_std"]))
+    assert np.all(std[used] > 1.001)
+    np.testing.assert_array_equal(params["log_std"][unused], ts.params["log_std"][unused])
+    last, before = params["actor"][-1], ts.params["actor"][-1]
+    np.testing.assert_array_equal(last["w"][:, unused], before["w"][:, unused])
+    np.testing.assert_array_equal(last["b"][unused], before["b"][unused])
+    assert not np.array_equal(last["w"][:, used], before["w"][:, used])
+    size = flat_env.observation_size["state"][0]
+    policy = NumpyPolicy.load(export_policy(tmp_path / "p.npz", params, Normalizer.create(size),
+                                            env, "h1_flat"))
+    out = policy.act(np.random.default_rng(0).normal(size=(4, size)))
+    assert not np.any(out[:, unused]) and np.all(out[:, used] != 0)
+    with pytest.raises(ValueError, match="unused_actions has shape"):
+        make_train(SMALL, Dressed(flat_env, unused_actions=unused[:-1]))
+
+
 def test_a_fresh_actor_starts_at_the_envs_nominal_action(flat_env, start):
     """ppo.init_at_nominal: the actor's output bias is the env's nominal_action (the same
     weights otherwise, so its mean starts within 1% of it); without one, or switched off, the
     init is unchanged; a nominal action of the wrong size is refused."""
 
-    class WithNominal:
-        def __init__(self, nominal):
-            self.nominal_action = nominal
-
-        def __getattr__(self, name):
-            return getattr(flat_env, name)
+    def WithNominal(nominal):
+        return Dressed(flat_env, nominal_action=nominal)
 
     _, ts = start
     nominal = np.linspace(-1.0, 1.0, flat_env.action_size).astype(np.float32)

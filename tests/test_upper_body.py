@@ -120,10 +120,16 @@ def test_off_by_default_and_bad_settings_refused(walker_env):
 
 
 def test_a_deployment_holds_the_groups_joints_at_default(walker_env, tmp_path):
-    """The exported file names the joints the policy did not drive in training; the native
-    runner (eval --backend mujoco, sim-to-sim) holds them at the default pose's targets."""
+    """With share 1 the group's actions are the env's unused_actions (PPO leaves them out);
+    the exported file names those joints and outputs 0 for them, so the native runner (eval
+    --backend mujoco, sim-to-sim) holds them at the default pose's targets. With share < 1
+    the policy did drive them: none unused."""
     policy = near_zero_policy(walker_env, tmp_path / "p.npz", "g1_walker")
     arms = np.flatnonzero(walker_env.robot.group_mask("arms"))
+    np.testing.assert_array_equal(np.flatnonzero(walker_env.unused_actions), arms)
+    half = dataclasses.replace(walker_env.config, upper_body=dataclasses.replace(
+        walker_env.config.upper_body, share=0.5))
+    assert get_task("g1_walker").make(half).unused_actions is None
     assert policy.meta["upper_body"] == {"joints": arms.tolist(), "share": 1.0}
     assert get_task("g1_flat").make().export_meta()["upper_body"] is None
     native = NativeRobot(policy, model=walker_env.mj_model)

@@ -20,11 +20,18 @@ def export_policy(path: str | Path, params: dict[str, Any], policy_norm: Any, en
     The facts come from the env the policy was trained on (``env.export_meta()``): its
     robot's joint order, default pose, action scale, gains and limits, the observation
     layout, the control and physics periods, and the task's own (command, height scan,
-    terminations)."""
+    terminations). Outputs the env never applied (its ``unused_actions``) are written as
+    zeros: the default pose's targets."""
     arrays: dict[str, np.ndarray] = {}
     for i, layer in enumerate(params["actor"]):
         arrays[f"actor/w{i}"] = np.asarray(layer["w"], np.float32)
         arrays[f"actor/b{i}"] = np.asarray(layer["b"], np.float32)
+    unused = getattr(env, "unused_actions", None)
+    if unused is not None:  # actions the env never applied: their outputs are exact zeros
+        last = len(params["actor"]) - 1
+        keep = ~np.asarray(unused)
+        arrays[f"actor/w{last}"] = arrays[f"actor/w{last}"] * keep
+        arrays[f"actor/b{last}"] = arrays[f"actor/b{last}"] * keep
     size = arrays["actor/w0"].shape[0]
     if normalize:
         arrays["obs_mean"] = np.asarray(policy_norm.mean, np.float32)

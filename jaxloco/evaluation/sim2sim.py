@@ -132,9 +132,6 @@ class NativeRobot:
                              f"model timestep {self.model.opt.timestep}")
         self.default = np.asarray(meta["default_pose"])
         self.last_action = np.zeros(len(names))
-        # joints trained on external targets (a g1_walker's arms): held at the default pose
-        upper = meta.get("upper_body") or {}
-        self.held = np.asarray(upper.get("joints", []), int)
         scan = meta.get("height_scan")
         self.scan = (scan_offsets(tuple(scan["size"]), scan["resolution"])
                      if scan is not None else None)
@@ -227,7 +224,6 @@ class NativeRobot:
 
     def step(self, command: np.ndarray) -> None:
         action = self.policy.act(self.observation(command))
-        action[self.held] = 0.0
         target = self.policy.joint_targets(action)
         for _ in range(self.decimation):
             q, qd = self.data.qpos[self.qadr], self.data.qvel[self.vadr]

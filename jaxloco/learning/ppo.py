@@ -292,6 +292,19 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
     if nominal is not None and np.shape(nominal) != (act_size,):
         raise ValueError(f"the env's nominal_action has shape {np.shape(nominal)}, its "
                          f"action_size is {act_size}")
+    unused = getattr(env, "unused_actions", None)
+    if unused is not None and np.shape(unused) != (act_size,):
+        raise ValueError(f"the env's unused_actions has shape {np.shape(unused)}, its "
+                         f"action_size is {act_size}")
+    # Actions the env never applies (a g1_walker's arms) are sampled but left out of the
+    # log-probability, the entropy and the KL: they would carry no signal, and the entropy
+    # bonus alone would raise their stds without end. Their weights get no gradient.
+    used = None if unused is None or not np.any(unused) else np.flatnonzero(~np.asarray(unused))
+
+    def own(x):
+        """[..., A] -> [..., used]: the entries of the actions the env applies."""
+        return x if used is None else x[..., used]
+
     optimizer = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.scale_by_adam())
     protocol.check(env)
     v_reset, v_step = jax.vmap(env.reset), jax.vmap(env.step)
@@ -359,7 +372,7 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
             mean = actor(params, ts.policy_norm, obs)
             noise = local_slice(jax.random.normal(k_act, (cfg.num_envs, act_size)))
             action = mean + std * noise
-            log_prob = nn.gaussian_log_prob(mean, params["log_std"], action)
+            log_prob = nn.gaussian_log_prob(own(mean), own(params["log_std"]), own(action))
             value = value_fn(params, ts.critic_norm, critic_obs)
             nxt = v_step(env_state, action)
             _, next_critic_obs = _split_obs(nxt.obs, cfg.asymmetric_critic)
@@ -401,7 +414,7 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
 
     def loss_fn(params, ts: TrainState, mb: Transition, adv: jax.Array, ret: jax.Array):
         mean = actor(params, ts.policy_norm, mb.obs)
-        log_prob = nn.gaussian_log_prob(mean, params["log_std"], mb.action)
+        log_prob = nn.gaussian_log_prob(own(mean), own(params["log_std"]), own(mb.action))
         value = value_fn(params, ts.critic_norm, mb.critic_obs)
         clip_value = cfg.clip_value_loss
         if warmup and clip_value:
@@ -409,7 +422,7 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
             # ppo.clip of them per iteration through the warm-up
             clip_value = warmed_up(ts)
         loss, stats = losses.ppo_loss(log_prob, mb.log_prob, adv, value, mb.value, ret,
-                                      nn.gaussian_entropy(params["log_std"]), cfg.clip,
+                                      nn.gaussian_entropy(own(params["log_std"])), cfg.clip,
                                       cfg.value_coef, cfg.entropy_coef, clip_value)
         return loss, (stats, mean)
 
@@ -446,7 +459,8 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
             grads, (stats, mean) = grad_fn(params, ts, tr, mb_adv, mb_ret)
             # rsl_rl: the KL between the rollout policy and the current one (from the loss's
             # own forward pass, before this step) sets the size of this minibatch's step.
-            kl = pmean(jnp.mean(nn.gaussian_kl(tr.mean, old_log_std, mean, params["log_std"])))
+            kl = pmean(jnp.mean(nn.gaussian_kl(own(tr.mean), own(old_log_std), own(mean),
+                                               own(params["log_std"]))))
             if cfg.schedule == "adaptive":
                 adapted = losses.adaptive_lr(lr, kl, cfg.desired_kl)
                 lr = jnp.where(learn_actor, adapted, lr) if warmup else adapted
@@ -491,8 +505,8 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
         metrics = {f"train/{k}": v for k, v in stats.items()}
         metrics.update({
             "train/learning_rate": lr,
-            "train/action_std": jnp.mean(jnp.exp(params["log_std"])),
-            "train/action_std_max": jnp.max(jnp.exp(params["log_std"])),
+            "train/action_std": jnp.mean(jnp.exp(own(params["log_std"]))),
+            "train/action_std_max": jnp.max(jnp.exp(own(params["log_std"]))),
             "episode/count": finished["count"],
             "episode/return": finished["return"] / count,
             "episode/length_s": finished["length"] / count * env.dt,

@@ -15,6 +15,9 @@ Every jaxloco env (``jaxloco.sim.env.RobotEnv`` and the tasks on it) implements 
 - ``observation_size`` (``{"state": (D,), "privileged_state": (C,)}``), ``action_size``, ``dt``.
 - optional: ``nominal_action`` ([A] array or None): where a fresh policy's mean action starts
   (``PPOConfig.init_at_nominal``); absent or None: near zero.
+- optional: ``unused_actions`` ([A] bool array or None): action entries the env never applies
+  (g1_walker's arms, driven by targets); PPO leaves them out of its log-probabilities, entropy
+  and KL, and the export writes their outputs as exact zeros.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@ policy steers it and drives the arms.
 
 A task that allows it (the loco-manipulation tasks, ``ManipulationConfig.hierarchy``) runs,
 when ``hierarchy.walker`` names a policy file exported from a velocity task on the same robot
-(``g1_flat``), with a policy action of
+(``g1_flat``, ``g1_walker``), with a policy action of
 
     a = [c_x, c_y, c_z, a_task]      (3 + the joints of ``hierarchy.task_joints``)
 
@@ -46,11 +46,13 @@ class HierarchyConfig:
     """End-to-end (the default) or hierarchical training of a task."""
 
     walker: str = ""
-    """A walking policy file (.npz exported by a velocity task on this robot, e.g. a g1_flat
-    run's policy.npz) that drives every joint outside ``task_joints`` from the velocity
-    command the task policy outputs; "" trains end to end (the policy drives every joint)."""
+    """A walking policy file (.npz exported by a velocity task on this robot: a g1_flat or
+    g1_walker run's policy.npz) that drives every joint outside ``task_joints`` from the
+    velocity command the task policy outputs; "" trains end to end (the policy drives every
+    joint). A g1_walker file's arm outputs are zeros (it never drove its arms)."""
     task_joints: str = "arms"
-    """The robot's joint group that the task policy drives directly."""
+    """The robot's joint group that the task policy drives directly (or a union of groups,
+    "torso+arms")."""
     command_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
     """command = clip(command_scale * action[:3], the walker's command ranges)."""
 

@@ -47,8 +47,8 @@ class UpperBodyConfig:
     ramp_time: float = 0.5
     """Seconds over which the joints' targets move, linearly, from the last target to the new."""
     payload: tuple[float, float] = (0.0, 0.0)
-    """Mass added to each end link of the group (the bodies of its joints that no other of
-    its joints moves: the G1's wrists), kg, drawn per episode in those episodes."""
+    """Mass added to each end link of the group (the bodies of its joints that move none of
+    its other joints: the G1's wrists), kg, drawn per episode in those episodes."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -257,11 +257,14 @@ class VelocityTask(RobotEnv):
             raise ValueError(f"upper_body.share {cfg.share}: a share in [0, 1]")
         if cfg.share == 0.0:
             return None
-        if not (0.0 < cfg.reach <= 1.0 and cfg.resample_time > 0 and cfg.ramp_time > 0
-                and 0.0 <= cfg.payload[0] <= cfg.payload[1]):
-            raise ValueError(f"upper_body: reach {cfg.reach} must be in (0, 1], resample_time "
-                             f"{cfg.resample_time} and ramp_time {cfg.ramp_time} positive, "
-                             f"payload {tuple(cfg.payload)} a range of masses >= 0")
+        if not 0.0 < cfg.reach <= 1.0:
+            raise ValueError(f"upper_body.reach {cfg.reach}: a share of the range in (0, 1]")
+        for name in ("resample_time", "ramp_time"):
+            if not getattr(cfg, name) > 0:
+                raise ValueError(f"upper_body.{name} {getattr(cfg, name)}: seconds > 0")
+        if not 0.0 <= cfg.payload[0] <= cfg.payload[1]:
+            raise ValueError(f"upper_body.payload {tuple(cfg.payload)}: a range (low, high) "
+                             "of masses >= 0, kg")
         try:
             mask = self.robot.group_mask(cfg.joints)
         except KeyError as err:
@@ -315,6 +318,14 @@ class VelocityTask(RobotEnv):
         return upper.replace(start=jnp.where(new, self._upper_target(upper), upper.start),
                              goal=jnp.where(new, self._upper_goal(rng), upper.goal),
                              time=jnp.where(new, 0.0, time))
+
+    @property
+    def unused_actions(self) -> np.ndarray | None:
+        """[A] bool: the group's entries when every episode's group follows the targets
+        (``share`` 1; the policy never drives them), else None (``jaxloco.learning.protocol``)."""
+        if self._upper is None or self.config.upper_body.share < 1.0:
+            return None
+        return np.asarray(self._upper["mask"])
 
     def _joint_action(self, state: State, action: jax.Array) -> jax.Array:
         """The policy's action, with the upper-body group's entries replaced by the targets'
@@ -379,7 +390,7 @@ class VelocityTask(RobotEnv):
             command_time_left=jnp.asarray(self.config.commands.resample_time, jnp.float32),
             feet_air_time=jnp.zeros(feet), feet_contact_time=jnp.zeros(feet),
             command_range_x=cur["command_range_x"], track_sum=jnp.zeros(()),
-            upper=self._upper_reset(jax.random.fold_in(rng, 1)))
+            upper=self._upper_reset(jax.random.fold_in(rng, 2)))  # 1: the scene's
         info = info.replace(command=self._heading_command(info, q["yaw"]))
         return info, self._observe(data, q, info, sim, sim.last_action, noise_key=None)
 
@@ -413,7 +424,7 @@ class VelocityTask(RobotEnv):
             heading=jnp.where(resample, new_heading, info.heading),
             standing=jnp.where(resample, new_standing, info.standing),
             command_time_left=jnp.where(resample, cfg.commands.resample_time, time_left),
-            upper=self._upper_next(info.upper, jax.random.fold_in(rng, 1)))
+            upper=self._upper_next(info.upper, jax.random.fold_in(rng, 2)))
         info = info.replace(command=self._heading_command(info, q["yaw"]))
         obs = self._observe(data, q, info, sim, action,
                             noise_key=k_noise if cfg.noise.enabled else None)
@@ -565,8 +576,8 @@ class VelocityTask(RobotEnv):
                              "value": "clip(base_z - ground_z(point) - offset, -clip, clip); "
                                       "points on a yaw-aligned grid around the base, y fastest"}
                             if hs.enabled else None),
-            # joints that followed the upper-body targets, not this policy, in training: a
-            # deployment of this policy alone holds them at the default pose (action 0)
+            # the joints that followed the upper-body targets in training; with share 1 the
+            # policy never drove them and its file outputs 0 for them (the default pose)
             "upper_body": ({"joints": np.flatnonzero(self._upper["mask"]).tolist(),
                             "share": self.config.upper_body.share}
                            if self._upper is not None else None),
