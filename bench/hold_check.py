@@ -9,19 +9,22 @@ For the hold action with its support offsets (``holding.with_support``: the arms
 waist's PD targets raised by the torques that hold the pose against gravity and the box) and
 without them (the pressing pose's targets alone), each episode's box height change at a few
 times while it runs (null once it has ended), and when and how it ended (the task's failures:
-dropped, fell, into_table; the robot is not balanced). Randomisation as the task has it
+dropped, fell, into_table; the robot is not balanced) and the torso (waist) joints' largest
+excursion from the default pose while it ran. Randomisation as the task has it
 (--no-randomization turns it off).
 
-With ``--walker PATH`` (a g1_flat policy file) the task runs in hierarchical mode: the walker
-drives the legs and waist, the arms get the hold action's arm entries, and the command is
-zero (standing), or with ``--drive`` a scripted one that carries the box to the target:
+With ``--walker PATH`` (a g1_flat or g1_walker policy file) the task runs in hierarchical
+mode: the walker drives the legs and the waist (unless ``--task-joints torso+arms``), the task
+joints get the hold action's entries, and the command is zero (standing), or with ``--drive``
+a scripted one that carries the box to the target:
 
     python bench/hold_check.py --walker policies/g1_flat.npz --drive --envs 8 --seconds 8
 
 The scripted driver turns towards the target (yaw rate ``2 x`` its bearing from the base),
 walks when it faces it (forward speed ``2 x`` the box's distance to it along the heading, at
 most ``--speed``), steps sideways to line the box up, and lets go (arm actions 0: the
-default pose's targets) once the box is within ``--release`` of the target in xy: whether a
+default pose's targets, for the rest of the episode) once the box has come within
+``--release`` of the target in xy: whether a
 frozen walker and a static hold can do the task at all, and so what a task policy has to
 learn on top. Each row then also has the success time (null: none) and the box's closest
 approach to the target.
@@ -69,7 +72,6 @@ def main() -> int:
 
     import envs  # noqa: F401  (registers the task definitions)
     from jaxloco import math as jmath
-    from jaxloco.deployment.numpy_policy import PolicyFileError
     from jaxloco.tasks import get_task
     from jaxloco.tasks.manipulation import Span
 
@@ -79,6 +81,8 @@ def main() -> int:
         raise SystemExit(f"error: {args.env} has no held starts")
     if args.drive and not args.walker:
         raise SystemExit("error: --drive needs --walker (it steers the walker's command)")
+    if args.task_joints and not args.walker:
+        raise SystemExit("error: --task-joints needs --walker (end to end, every joint holds)")
     if args.walker:
         if not hasattr(config, "hierarchy"):
             raise SystemExit(f"error: {args.env} has no hierarchical mode for --walker")
@@ -96,7 +100,7 @@ def main() -> int:
         randomization_enabled=config.randomization_enabled and not args.no_randomization)
     try:
         env = task.make(config)
-    except PolicyFileError as e:
+    except ValueError as e:  # a PolicyFileError, or a bad --task-joints
         raise SystemExit(f"error: {e}") from None
     walker, adr = env.walker, env.box.qpos_adr
     steps = int(round(args.seconds / env.dt))
@@ -110,8 +114,8 @@ def main() -> int:
         q = env._quantities(state.pipeline_state)
         return state.info["task"].target[:2] - q["box_pos"][:2], q
 
-    def driver(state, hold_action):
-        """The scripted carry (module docstring): [3 + arms] for one env."""
+    def driver(state, released, hold_action):
+        """The scripted carry (module docstring): [3 + task joints] for one env."""
         gap, q = box_to_target(state)
         base_to_target = state.info["task"].target[:2] - q["base_pos"][:2]
         bearing = jnp.arctan2(*jmath.rotate_z(base_to_target, -q["yaw"])[::-1])
@@ -120,10 +124,13 @@ def main() -> int:
         command = jnp.stack([jnp.where(facing, jnp.clip(2.0 * along[0], 0.0, args.speed), 0.0),
                              jnp.where(facing, jnp.clip(2.0 * along[1], -0.2, 0.2), 0.0),
                              jnp.clip(2.0 * bearing, -1.0, 1.0)]) / walker.scale
-        let_go = jnp.linalg.norm(gap) < args.release
-        return jnp.concatenate([command, jnp.where(let_go, 0.0, hold_action[3:])])
+        return jnp.concatenate([command, jnp.where(released, 0.0, hold_action[3:])])
 
     gaps = jax.jit(jax.vmap(lambda s: jnp.linalg.norm(box_to_target(s)[0])))
+    torso = np.flatnonzero(env.robot.group_mask("torso"))
+    default = np.asarray(env.robot.default_pose)[torso]
+    waist = jax.jit(lambda s: jnp.abs(s.pipeline_state.qpos[:, env.ids.qpos_adr[torso]]
+                                      - default))  # [N, torso joints] from the default pose
     rows = []
     solved = env.hold
     for support in (True, False):
@@ -131,8 +138,9 @@ def main() -> int:
         # afresh for each variant reads this one
         env.hold = solved if support else dataclasses.replace(solved, support=None)
         hold_action = jnp.asarray(env.nominal_action)  # hierarchical: [command, task joints]
-        policy = jax.jit(jax.vmap(lambda s, a=hold_action: driver(s, a)) if args.drive else
-                         lambda s, a=hold_action: jnp.broadcast_to(a, (args.envs, a.shape[0])))
+        policy = jax.jit(jax.vmap(lambda s, r, a=hold_action: driver(s, r, a)) if args.drive
+                         else lambda s, r, a=hold_action: jnp.broadcast_to(a, (args.envs,
+                                                                                a.shape[0])))
         reset = jax.jit(jax.vmap(lambda k: env.reset_at_stage(k, args.stage)))
         state = reset(jax.random.split(jax.random.PRNGKey(args.seed), args.envs))
         z0 = np.asarray(state.pipeline_state.qpos[:, adr + 2])
@@ -147,10 +155,15 @@ def main() -> int:
                "walker": args.walker, "drive": args.drive,
                "task_joints": config.hierarchy.task_joints if walker is not None else None}
         closest = np.asarray(gaps(state))
+        released = closest < args.release  # --drive has let go (latched)
+        bent = np.asarray(waist(state))
         for t in range(1, steps + 1):
             live = np.isnan(ended)
-            state = step(state, policy(state))
-            closest = np.where(live, np.minimum(closest, np.asarray(gaps(state))), closest)
+            state = step(state, policy(state, jnp.asarray(released)))
+            gap = np.asarray(gaps(state))
+            closest = np.where(live, np.minimum(closest, gap), closest)
+            released |= gap < args.release
+            bent = np.where(live[:, None], np.maximum(bent, np.asarray(waist(state))), bent)
             now = (np.asarray(state.done) > 0) & np.isnan(ended)
             if now.any():
                 failed = {k: np.asarray(v) for k, v in failures(state).items()}
@@ -166,6 +179,9 @@ def main() -> int:
                     zip(dz, np.nan_to_num(ended, nan=np.inf))]
         row["ended_s"] = [None if np.isnan(e) else round(float(e), 2) for e in ended]
         row["ended_by"] = how
+        # the torso joints' largest excursion from the default pose while the episode ran
+        row["torso_max_rad"] = {env.robot.joint_names[j]: [round(float(x), 3) for x in b]
+                                for j, b in zip(torso, bent.T)}
         if walker is not None:
             row["success_s"] = [None if x is None else round(float(x), 2) for x in success_s]
             row["closest_box_to_target_m"] = [round(float(x), 3) for x in closest]
