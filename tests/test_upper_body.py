@@ -136,3 +136,17 @@ def test_a_deployment_holds_the_groups_joints_at_default(walker_env, tmp_path):
     native.reset()
     native.step(np.zeros(3))
     assert not np.any(native.last_action[arms]) and np.any(native.last_action)
+
+
+def test_the_critic_observes_the_payload_and_the_next_target(walker_env, walker_run):
+    """The privileged observation ends with the payload per wrist and the group's current
+    target (what the policy has to infer from the joints)."""
+    states, _ = walker_run
+    arms = np.flatnonzero(walker_env.robot.group_mask("arms"))
+    flat = get_task("g1_flat").make()
+    assert walker_env.observation_size["privileged_state"][0] == (
+        flat.observation_size["privileged_state"][0] + 2 + len(arms))
+    for state in (states[0], states[120]):
+        upper, critic = state.info["task"].upper, np.asarray(state.obs["privileged_state"])
+        np.testing.assert_array_equal(critic[-2 - len(arms):-len(arms)], upper.payload)
+        np.testing.assert_array_equal(critic[-len(arms):], np.asarray(upper.goal)[arms])

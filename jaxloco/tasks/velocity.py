@@ -243,6 +243,10 @@ class VelocityTask(RobotEnv):
         )
         self.max_init_level = config.curriculum.max_init_level
         self._upper = self._upper_body_setup(config.upper_body)
+        if self._upper is not None:  # the critic knows the load and where the arms go next
+            self.critic_extra_layout += (
+                ("upper_payload", len(self._upper["ends"])),
+                ("upper_goal", int(np.sum(np.asarray(self._upper["mask"])))))
         if config.termination.torso_contact and len(self.ids.torso_geoms) == 0:
             raise ValueError(f"robot {self.robot.name}: {self.robot.torso_body} has no box, "
                              "capsule or sphere collision shape, so env.termination."
@@ -492,6 +496,11 @@ class VelocityTask(RobotEnv):
             "feet_vel": q["feet_vel"].reshape(-1), "feet_air_time": info.feet_air_time,
             "feet_contact_time": info.feet_contact_time, "base_height": q["base_height"][None],
         }
+        if info.upper is not None:
+            upper = info.upper
+            extra["upper_payload"] = jnp.where(upper.on, upper.payload, 0.0)
+            extra["upper_goal"] = jnp.where(upper.on, upper.goal, 0.0)[
+                np.flatnonzero(np.asarray(self._upper["mask"]))]
         critic = jnp.concatenate([clean] + [extra[name] for name, _ in self.critic_extra_layout])
         return {"state": noisy, "privileged_state": critic}
 
