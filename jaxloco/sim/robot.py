@@ -144,15 +144,18 @@ class Robot:
         """A per-joint field as a float32 array."""
         return np.asarray(getattr(self, field), np.float32)
 
-    def group_mask(self, group: str) -> np.ndarray:
-        """[J] float mask of a joint group ("all": every joint; "torso+arms": the union)."""
+    def group_mask(self, group: str, field: str = "") -> np.ndarray:
+        """[J] float mask of a joint group ("all": every joint; "torso+arms": the union). An
+        unknown group is a KeyError, or with ``field`` (the config option that named it) a
+        ValueError led by that field."""
         if group == "all":
             return np.ones(self.num_joints, np.float32)
         names = group.split("+")
         unknown = [g for g in names if g not in self.groups]
         if unknown:
-            raise KeyError(f"robot {self.name} has no joint group {unknown[0]!r}; it has "
-                           f"{', '.join(sorted(self.groups))}")
+            message = (f"robot {self.name} has no joint group {unknown[0]!r}; it has "
+                       f"{', '.join(sorted(self.groups))}")
+            raise ValueError(f"{field}: {message}") if field else KeyError(message)
         members = {j for g in names for j in self.groups[g]}
         return np.array([n in members for n in self.joint_names], dtype=np.float32)
 

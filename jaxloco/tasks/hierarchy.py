@@ -87,10 +87,7 @@ class Walker:
                                   "recorded); re-export it from its run")
         self.policy, self.config = policy, config
         self.layout = policy.obs_layout
-        try:
-            self.mask = robot.group_mask(config.task_joints)
-        except KeyError as err:
-            raise ValueError(f"hierarchy.task_joints: {err.args[0]}") from None
+        self.mask = robot.group_mask(config.task_joints, "hierarchy.task_joints")
         self.task_index = np.flatnonzero(self.mask)
         ranges = np.asarray(meta["command_ranges"], np.float32)   # [3, 2]
         self.low, self.high = ranges[:, 0], ranges[:, 1]
