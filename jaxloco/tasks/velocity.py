@@ -246,7 +246,7 @@ class VelocityTask(RobotEnv):
         if self._upper is not None:  # the critic knows the load and where the arms go next
             self.critic_extra_layout += (
                 ("upper_payload", len(self._upper["ends"])),
-                ("upper_goal", int(np.sum(np.asarray(self._upper["mask"])))))
+                ("upper_goal", len(self._upper["joints"])))
         if config.termination.torso_contact and len(self.ids.torso_geoms) == 0:
             raise ValueError(f"robot {self.robot.name}: {self.robot.torso_body} has no box, "
                              "capsule or sphere collision shape, so env.termination."
@@ -269,10 +269,7 @@ class VelocityTask(RobotEnv):
         if not 0.0 <= cfg.payload[0] <= cfg.payload[1]:
             raise ValueError(f"upper_body.payload {tuple(cfg.payload)}: a range (low, high) "
                              "of masses >= 0, kg")
-        try:
-            mask = self.robot.group_mask(cfg.joints)
-        except KeyError as err:
-            raise ValueError(f"upper_body.joints: {err.args[0]}") from None
+        mask = self.robot.group_mask(cfg.joints, "upper_body.joints")
         joints = np.flatnonzero(mask)
         m = self.mj_model
         bodies = {int(m.jnt_bodyid[m.joint(self.robot.joint_names[j]).id]) for j in joints}
@@ -287,7 +284,7 @@ class VelocityTask(RobotEnv):
         default, scale = np.asarray(self.robot.default_pose), self.robot.action_scale
         lo = default + cfg.reach * (self.ids.soft_lower - default)
         hi = default + cfg.reach * (self.ids.soft_upper - default)
-        return {"mask": jnp.asarray(mask > 0), "ends": ends,
+        return {"mask": jnp.asarray(mask > 0), "joints": joints, "ends": ends,
                 "low": jnp.asarray(np.where(mask > 0, (lo - default) / scale, 0.0), jnp.float32),
                 "high": jnp.asarray(np.where(mask > 0, (hi - default) / scale, 0.0), jnp.float32)}
 
@@ -499,8 +496,7 @@ class VelocityTask(RobotEnv):
         if info.upper is not None:
             upper = info.upper
             extra["upper_payload"] = jnp.where(upper.on, upper.payload, 0.0)
-            extra["upper_goal"] = jnp.where(upper.on, upper.goal, 0.0)[
-                np.flatnonzero(np.asarray(self._upper["mask"]))]
+            extra["upper_goal"] = jnp.where(upper.on, upper.goal, 0.0)[self._upper["joints"]]
         critic = jnp.concatenate([clean] + [extra[name] for name, _ in self.critic_extra_layout])
         return {"state": noisy, "privileged_state": critic}
 
@@ -587,7 +583,7 @@ class VelocityTask(RobotEnv):
                             if hs.enabled else None),
             # the joints that followed the upper-body targets in training; with share 1 the
             # policy never drove them and its file outputs 0 for them (the default pose)
-            "upper_body": ({"joints": np.flatnonzero(self._upper["mask"]).tolist(),
+            "upper_body": ({"joints": self._upper["joints"].tolist(),
                             "share": self.config.upper_body.share}
                            if self._upper is not None else None),
         }
