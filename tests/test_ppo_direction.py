@@ -183,14 +183,11 @@ def test_a_fresh_actor_starts_at_the_envs_nominal_action(flat_env, start):
     """ppo.init_at_nominal: the actor's output bias is the env's nominal_action (the same
     weights otherwise, so its mean starts within 1% of it); without one, or switched off, the
     init is unchanged; a nominal action of the wrong size is refused."""
-
-    def WithNominal(nominal):
-        return Dressed(flat_env, nominal_action=nominal)
-
     _, ts = start
     nominal = np.linspace(-1.0, 1.0, flat_env.action_size).astype(np.float32)
     init = lambda env, cfg=SMALL: jax.jit(make_train(cfg, env).init)(jax.random.PRNGKey(0))
-    begun = init(WithNominal(nominal))
+    dressed = Dressed(flat_env, nominal_action=nominal)
+    begun = init(dressed)
     for layer, fresh in zip(begun.params["actor"], ts.params["actor"]):
         np.testing.assert_array_equal(layer["w"], fresh["w"])
     np.testing.assert_array_equal(begun.params["actor"][-1]["b"], nominal)
@@ -199,10 +196,10 @@ def test_a_fresh_actor_starts_at_the_envs_nominal_action(flat_env, start):
     mean = policy_apply(begun.params, begun.policy_norm, obs)
     np.testing.assert_allclose(mean, np.broadcast_to(nominal, mean.shape), atol=0.01)
     off = dataclasses.replace(SMALL, init_at_nominal=False)
-    np.testing.assert_array_equal(init(WithNominal(nominal), off).params["actor"][-1]["b"],
+    np.testing.assert_array_equal(init(dressed, off).params["actor"][-1]["b"],
                                   ts.params["actor"][-1]["b"])
     with pytest.raises(ValueError, match="nominal_action has shape"):
-        make_train(SMALL, WithNominal(nominal[:-1]))
+        make_train(SMALL, Dressed(flat_env, nominal_action=nominal[:-1]))
 
 
 # ------------------------------------------------------------------ time-out bootstrap

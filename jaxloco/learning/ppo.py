@@ -255,6 +255,16 @@ def _split_obs(obs: Any, asymmetric: bool) -> tuple[jax.Array, jax.Array]:
 DATA_AXIS = "data"
 
 
+def _action_array(env: Env, name: str) -> np.ndarray | None:
+    """The env's optional per-action array ``name`` (``protocol``), shape-checked; None when
+    it has none."""
+    value = getattr(env, name, None)
+    if value is not None and np.shape(value) != (env.action_size,):
+        raise ValueError(f"the env's {name} has shape {np.shape(value)}, its action_size is "
+                         f"{env.action_size}")
+    return value
+
+
 def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer:
     """Build the PPO trainer for ``env``.
 
@@ -288,14 +298,8 @@ def make_train(config: PPOConfig, env: Env, mesh: Mesh | None = None) -> Trainer
     else:
         policy_size = critic_size = obs_sizes
     act_size = env.action_size
-    nominal = getattr(env, "nominal_action", None) if cfg.init_at_nominal else None
-    if nominal is not None and np.shape(nominal) != (act_size,):
-        raise ValueError(f"the env's nominal_action has shape {np.shape(nominal)}, its "
-                         f"action_size is {act_size}")
-    unused = getattr(env, "unused_actions", None)
-    if unused is not None and np.shape(unused) != (act_size,):
-        raise ValueError(f"the env's unused_actions has shape {np.shape(unused)}, its "
-                         f"action_size is {act_size}")
+    nominal = _action_array(env, "nominal_action") if cfg.init_at_nominal else None
+    unused = _action_array(env, "unused_actions")
     # Actions the env never applies (a g1_walker's arms) are sampled but left out of the
     # log-probability, the entropy and the KL: they would carry no signal, and the entropy
     # bonus alone would raise their stds without end. Their weights get no gradient.
