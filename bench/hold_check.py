@@ -126,11 +126,16 @@ def main() -> int:
                              jnp.clip(2.0 * bearing, -1.0, 1.0)]) / walker.scale
         return jnp.concatenate([command, jnp.where(released, 0.0, hold_action[3:])])
 
-    gaps = jax.jit(jax.vmap(lambda s: jnp.linalg.norm(box_to_target(s)[0])))
     torso = np.flatnonzero(env.robot.group_mask("torso"))
     default = np.asarray(env.robot.default_pose)[torso]
-    waist = jax.jit(lambda s: jnp.abs(s.pipeline_state.qpos[:, env.ids.qpos_adr[torso]]
-                                      - default))  # [N, torso joints] from the default pose
+
+    @jax.jit
+    @jax.vmap
+    def probe(state):
+        """The box's xy distance to the target, and the torso joints' distance from the
+        default pose, of one env."""
+        bend = jnp.abs(state.pipeline_state.qpos[env.ids.qpos_adr[torso]] - default)
+        return jnp.linalg.norm(box_to_target(state)[0]), bend
     rows = []
     solved = env.hold
     for support in (True, False):
@@ -154,16 +159,15 @@ def main() -> int:
                "randomization": config.randomization_enabled,
                "walker": args.walker, "drive": args.drive,
                "task_joints": config.hierarchy.task_joints if walker is not None else None}
-        closest = np.asarray(gaps(state))
+        closest, bent = map(np.asarray, probe(state))
         released = closest < args.release  # --drive has let go (latched)
-        bent = np.asarray(waist(state))
         for t in range(1, steps + 1):
             live = np.isnan(ended)
             state = step(state, policy(state, jnp.asarray(released)))
-            gap = np.asarray(gaps(state))
+            gap, bend = map(np.asarray, probe(state))
             closest = np.where(live, np.minimum(closest, gap), closest)
             released |= gap < args.release
-            bent = np.where(live[:, None], np.maximum(bent, np.asarray(waist(state))), bent)
+            bent = np.where(live[:, None], np.maximum(bent, bend), bent)
             now = (np.asarray(state.done) > 0) & np.isnan(ended)
             if now.any():
                 failed = {k: np.asarray(v) for k, v in failures(state).items()}
