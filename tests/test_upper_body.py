@@ -10,6 +10,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxloco.config import ConfigError, from_dict, to_dict
+from jaxloco.evaluation.evaluate import trained_config
 from jaxloco.evaluation.sim2sim import NativeRobot
 from jaxloco.tasks import get_task
 from jaxloco.tasks.velocity import UpperBody, UpperBodyConfig
@@ -130,7 +132,9 @@ def test_a_deployment_holds_the_groups_joints_at_default(walker_env, tmp_path):
     half = dataclasses.replace(walker_env.config, upper_body=dataclasses.replace(
         walker_env.config.upper_body, share=0.5))
     assert get_task("g1_walker").make(half).unused_actions is None
-    assert policy.meta["upper_body"] == {"joints": arms.tolist(), "share": 1.0}
+    saved = policy.meta["upper_body"]
+    assert (saved["joints"], saved["share"]) == (arms.tolist(), 1.0)
+    assert from_dict(UpperBodyConfig, saved["config"]) == walker_env.config.upper_body
     assert get_task("g1_flat").make().export_meta()["upper_body"] is None
     native = NativeRobot(policy, model=walker_env.mj_model)
     native.reset()
@@ -150,3 +154,21 @@ def test_the_critic_observes_the_payload_and_the_next_target(walker_env, walker_
         upper, critic = state.info["task"].upper, np.asarray(state.obs["privileged_state"])
         np.testing.assert_array_equal(critic[-2 - len(arms):-len(arms)], upper.payload)
         np.testing.assert_array_equal(critic[-len(arms):], np.asarray(upper.goal)[arms])
+
+
+def test_eval_rebuilds_the_upper_body_targets_a_file_trained_with():
+    """eval's config for a policy file is the task's default with the upper-body targets its
+    meta records (a walker trained with ``env.upper_body.joints=torso+arms`` evaluates with
+    its waist on targets too); a file without the record (before it) gets the default, and a
+    record this version cannot read is a one-line ConfigError."""
+    task = get_task("g1_walker")
+    trained = UpperBodyConfig(share=1.0, joints="torso+arms", reach=0.3, payload=(0.0, 2.0))
+    meta = {"env": "g1_walker", "upper_body": {"joints": [], "share": 1.0,
+                                               "config": to_dict(trained)}}
+    assert trained_config(task, meta, "g1_walker").upper_body == trained
+    assert trained_config(task, meta, "g1_flat").upper_body == task.config().upper_body
+    old = {"env": "g1_walker", "upper_body": {"joints": [], "share": 1.0}}
+    assert trained_config(task, old, "g1_walker").upper_body == task.config().upper_body
+    meta["upper_body"]["config"]["spread"] = 1.0
+    with pytest.raises(ConfigError, match="upper-body targets.*spread"):
+        trained_config(task, meta, "g1_walker")

@@ -52,13 +52,15 @@ def command_grid(grid: dict[str, tuple[float, ...]] = DEFAULT_GRID) -> np.ndarra
 
 
 def trained_config(task: Any, meta: dict[str, Any], name: str) -> Any:
-    """Task ``name``'s default config with the terrain and the physics (timestep, joint
-    friction, colliding shapes) that a policy file's ``meta`` records it was trained with
-    (older files: no physics, the task's defaults); a policy evaluated on another task gets
-    that task's own. A record this version cannot read is a ConfigError naming it."""
+    """Task ``name``'s default config with the terrain, the physics (timestep, joint
+    friction, colliding shapes) and the upper-body targets (which joints, their range and
+    payloads) that a policy file's ``meta`` records it was trained with (older files: the
+    task's defaults); a policy evaluated on another task gets that task's own. A record this
+    version cannot read is a ConfigError naming it."""
     from jaxloco import config as cfglib
     from jaxloco.sim.robot import PhysicsConfig
     from jaxloco.sim.terrain import TerrainConfig
+    from jaxloco.tasks.velocity import UpperBodyConfig
 
     config = task.config()
     if meta.get("env") != name:
@@ -73,6 +75,13 @@ def trained_config(task: Any, meta: dict[str, Any], name: str) -> Any:
                 PhysicsConfig, physics, "physics"))
         except (TypeError, ValueError) as err:
             raise cfglib.ConfigError(f"the policy file's training physics: {err}") from None
+    upper = (meta.get("upper_body") or {}).get("config")
+    if upper and hasattr(config, "upper_body"):
+        try:
+            config = dataclasses.replace(config, upper_body=cfglib.from_dict(
+                UpperBodyConfig, upper, "upper_body"))
+        except (TypeError, ValueError) as err:
+            raise cfglib.ConfigError(f"the policy file's upper-body targets: {err}") from None
     return config
 
 

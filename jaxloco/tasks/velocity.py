@@ -19,6 +19,7 @@ from brax.envs.base import State
 from flax import struct
 from mujoco import mjx
 
+from jaxloco import config as cfglib
 from jaxloco import math as jmath
 from jaxloco import precision
 from jaxloco.sim import terrain as T
@@ -582,8 +583,10 @@ class VelocityTask(RobotEnv):
                                       "points on a yaw-aligned grid around the base, y fastest"}
                             if hs.enabled else None),
             # the joints that followed the upper-body targets in training; with share 1 the
-            # policy never drove them and its file outputs 0 for them (the default pose)
+            # policy never drove them and its file outputs 0 for them (the default pose);
+            # "config" lets eval rebuild the targets as trained (``trained_config``)
             "upper_body": ({"joints": self._upper["joints"].tolist(),
-                            "share": self.config.upper_body.share}
+                            "share": self.config.upper_body.share,
+                            "config": cfglib.to_dict(self.config.upper_body)}
                            if self._upper is not None else None),
         }
