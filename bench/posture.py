@@ -49,10 +49,10 @@ def main() -> int:
         raise SystemExit(f"error: {args.policy}: {e}") from None
     name = policy.meta.get("env")
     task = get_task(name)
-    config = ev.eval_env_config(ev.trained_config(task, policy.meta, name))
-    env = task.make(config)
-    if not hasattr(env, "with_command"):
+    trained = ev.trained_config(task, policy.meta, name)
+    if not hasattr(trained, "commands"):
         raise SystemExit(f"error: {name} is not a velocity task (no command to walk at)")
+    env = task.make(ev.eval_env_config(trained))
     try:
         joints = np.flatnonzero(env.robot.group_mask(args.group, "--group"))
     except ValueError as e:
