@@ -59,6 +59,23 @@ def test_run_writes_everything(straight_run):
     assert saved == tiny_config()
 
 
+def test_a_compressed_log_reads_and_plots_as_the_plain_one(straight_run, tmp_path):
+    """A results folder keeps metrics.jsonl.gz: the log reader and the curves take it where no
+    plain metrics.jsonl is there, and a folder with neither is a one-line error."""
+    import gzip
+
+    from jaxloco.running import plots
+    from jaxloco.running.metrics import log_path, read_rows
+
+    run_dir = straight_run[0]
+    packed = tmp_path / "metrics.jsonl.gz"
+    packed.write_bytes(gzip.compress((run_dir / "metrics.jsonl").read_bytes()))
+    assert log_path(tmp_path) == packed and log_path(run_dir) == run_dir / "metrics.jsonl"
+    assert read_rows(packed) == read_rows(run_dir / "metrics.jsonl") == _rows(run_dir)
+    assert plots.plot_run(tmp_path).is_file()
+    assert plots.main([str(tmp_path / "empty")]) == 1
+
+
 def test_episode_statistics_only_where_episodes_ended():
     from jaxloco.running.metrics import host_metrics
 

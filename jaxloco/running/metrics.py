@@ -3,6 +3,7 @@ resume starts from), TensorBoard, and the one-line progress bar."""
 
 from __future__ import annotations
 
+import gzip
 import json
 import sys
 from pathlib import Path
@@ -32,12 +33,22 @@ def host_metrics(metrics: dict[str, jax.Array]) -> list[dict[str, float]]:
     return rows
 
 
+def log_path(run_dir: Path) -> Path:
+    """A run's metrics.jsonl, or its gzip-compressed copy where only that is there (a
+    ``results/`` folder keeps ``metrics.jsonl.gz``)."""
+    path = Path(run_dir) / "metrics.jsonl"
+    packed = path.with_name(path.name + ".gz")
+    return packed if not path.is_file() and packed.is_file() else path
+
+
 def read_rows(path: Path) -> list[dict[str, float]]:
-    """The rows of a metrics.jsonl; a last line cut short by a kill is dropped."""
+    """The rows of a metrics.jsonl (or .jsonl.gz); a last line cut short by a kill is dropped."""
     if not path.is_file():
         return []
+    text = (gzip.decompress(path.read_bytes()).decode() if path.suffix == ".gz"
+            else path.read_text())
     rows = []
-    for line in path.read_text().splitlines():
+    for line in text.splitlines():
         try:
             rows.append(json.loads(line))
         except ValueError:

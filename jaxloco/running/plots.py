@@ -1,8 +1,7 @@
-"""Learning-curve PNGs from a run's metrics.jsonl."""
+"""Learning-curve PNGs from a run's metrics.jsonl (or a results folder's metrics.jsonl.gz)."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 PANELS = (
@@ -22,10 +21,13 @@ def plot_run(run_dir: str | Path, out: str | Path | None = None) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from jaxloco.running.metrics import log_path, read_rows
+
     run_dir = Path(run_dir)
-    rows = [json.loads(l) for l in (run_dir / "metrics.jsonl").read_text().splitlines() if l]
+    path = log_path(run_dir)
+    rows = read_rows(path)
     if not rows:
-        raise ValueError(f"{run_dir}/metrics.jsonl is empty")
+        raise ValueError(f"{path} is empty or missing")
     terms = sorted({k for r in rows for k in r if k.startswith("episode/reward/")})
     fig, axes = plt.subplots(3, 3, figsize=(14, 10))
     def series(key, x="env_steps", scale=1e-6):
@@ -67,7 +69,11 @@ def main(argv: list[str] | None = None) -> int:
     if not args:
         print(main.__doc__)
         return 2
-    print(plot_run(args[0], args[1] if len(args) > 1 else None))
+    try:
+        print(plot_run(args[0], args[1] if len(args) > 1 else None))
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
     return 0
 
 
