@@ -1,7 +1,7 @@
 """Where a velocity policy keeps a joint group while it walks: per joint, the mean and the
 largest distance from the default pose and the mean PD target, over every control step of
-a few episodes in MJX, in the env it was trained in (eval.py's config: the file's terrain,
-physics and upper-body targets, randomisation as trained, no observation noise); JSON out.
+a few episodes in MJX, in the env it was trained in as eval.py builds it (the file's terrain,
+physics and upper-body targets, the task's randomisation, no observation noise); JSON out.
 
     python bench/posture.py --policy policies/g1_walker.npz --group torso \\
         --command 0 0 0 --command 0.5 0 0 --envs 4 --seconds 3
@@ -48,11 +48,16 @@ def main() -> int:
     except (OSError, PolicyFileError) as e:
         raise SystemExit(f"error: {args.policy}: {e}") from None
     name = policy.meta.get("env")
-    task = get_task(name)
-    trained = ev.trained_config(task, policy.meta, name)
-    if not hasattr(trained, "commands"):
-        raise SystemExit(f"error: {name} is not a velocity task (no command to walk at)")
-    env = task.make(ev.eval_env_config(trained))
+    try:
+        task = get_task(name)
+        trained = ev.trained_config(task, policy.meta, name)
+        if not hasattr(trained, "commands"):
+            raise SystemExit(f"error: {name} is not a velocity task (no command to walk at)")
+        env = task.make(ev.eval_env_config(trained))
+    except KeyError as e:  # an unknown task
+        raise SystemExit(f"error: {args.policy}: {e.args[0]}") from None
+    except ValueError as e:  # a record this version cannot read, a bad config
+        raise SystemExit(f"error: {args.policy}: {e}") from None
     try:
         joints = np.flatnonzero(env.robot.group_mask(args.group, "--group"))
     except ValueError as e:

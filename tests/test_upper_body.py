@@ -166,7 +166,8 @@ def test_eval_rebuilds_the_upper_body_targets_a_file_trained_with():
     meta = {"env": "g1_walker", "upper_body": {"joints": [], "share": 1.0,
                                                "config": to_dict(trained)}}
     assert trained_config(task, meta, "g1_walker").upper_body == trained
-    assert trained_config(task, meta, "g1_flat").upper_body == task.config().upper_body
+    flat = get_task("g1_flat")  # a file evaluated on another task: that task's own
+    assert trained_config(flat, meta, "g1_flat").upper_body == flat.config().upper_body
     old = {"env": "g1_walker", "upper_body": {"joints": [], "share": 1.0}}
     assert trained_config(task, old, "g1_walker").upper_body == task.config().upper_body
     meta["upper_body"]["config"]["spread"] = 1.0
