@@ -7,7 +7,7 @@ or randomisation. Training adds two settings of the stock model that the native 
 (bench/sim2sim_gap.py) found the first policy most sensitive to: Menagerie's joint friction
 (0.3 N m) and the wrists brushing the hips (the ``wrists_hips`` contact pairs). The policy
 trained with them is 5% (linear) and 7% (yaw rate) off its MJX tracking errors in native
-MuJoCo, where the first one, trained without them, was 12% and 21% off (README, g1_flat).
+MuJoCo, where the first one, trained without them, was 12% and 21% off (RESULTS.md, g1_flat).
 """
 
 from __future__ import annotations

@@ -41,7 +41,7 @@ def default_config() -> VelocityConfig:
     return VelocityConfig(
         robot="g1",
         # Only the feet collide with the terrain, as on h1_rough; env.physics.colliders=shins
-        # or shins,thighs adds leg capsules (README, "Leg collisions"). Joint friction
+        # or shins,thighs adds leg capsules (docs/environments.md, "Leg collisions"). Joint friction
         # 0.2 N m x U(0.5, 2) spans Menagerie's 0.3, and the wrists collide with the hips:
         # the two stock-model settings the first g1_flat policy's native gap was most
         # sensitive to (g1_flat, not randomised, trains at the stock 0.3). Ground friction

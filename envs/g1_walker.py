@@ -7,9 +7,10 @@ half of each joint's soft range about the default pose, a new one every 2 s, ram
 
 The g1_flat walker was trained with its arms its own and nothing in its hands; under a task
 policy that holds a box in front of it, it bends the waist to its limit within 0.2 s and the
-box slides out within a second (``bench/hold_check.py --walker``, README). HOMIE and AMO
-train their lower-body policies for loco-manipulation under random upper-body poses the same
-way. The arm deviation term is dropped: the arms are not the policy's to keep near default.
+box slides out within a second (``bench/hold_check.py --walker``, docs/environments.md).
+HOMIE and AMO train their lower-body policies for loco-manipulation under random upper-body
+poses the same way. The arm deviation term is dropped: the arms are not the policy's to keep
+near default.
 """
 
 from __future__ import annotations

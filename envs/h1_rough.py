@@ -16,9 +16,9 @@ from jaxloco.tasks.velocity import HeightScanConfig, VelocityConfig, VelocityTas
 def default_config() -> VelocityConfig:
     return VelocityConfig(
         robot="h1",
-        # Only the feet collide with the terrain: the configuration the README's h1_rough
+        # Only the feet collide with the terrain: the configuration RESULTS.md's h1_rough
         # results were measured with. env.physics.colliders=knees,shins adds Menagerie's
-        # knee spheres and shin capsules (README, "Leg collisions": what they cost on a CPU).
+        # knee spheres and shin capsules (docs/environments.md, "Leg collisions": their CPU cost).
         physics=PhysicsConfig(ground_friction=0.5, joint_frictionloss=0.1),
         terrain_enabled=True, height_scan=HeightScanConfig(enabled=True),
         randomization_enabled=True)
