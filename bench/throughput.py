@@ -18,6 +18,10 @@ same batch size and precision, measured in the same process.
 --resets light placed: the training rate with each auto-reset placement (RobotEnv.
 light_autoreset), beside one raw rate.
 
+--reset-capacity C1 C2 ...: the training rate with each auto-reset block size (envs per block
+per device; the default is an eighth of the envs), beside one raw rate; each row after the
+first size's gets train_over_capacity_C1, its training rate over the first size's.
+
 --devices D1 D2 ...: weak scaling. --num-envs is then the batch per device; each count D trains
 D x num_envs envs data-parallel on a mesh of the first D devices, and
 scaling_efficiency = rate(D) / (D x rate(first count) / first count).
@@ -100,7 +104,8 @@ def train_rate(env, ppo_config, calls: int, devices: int | None = None) -> dict:
     steps = trainer.steps_per_iteration * ppo_config.iterations_per_call
     return {"train_env_steps_per_s": steps / best, "train_compile_s": compile_s,
             "train_lower_s": lower_s,
-            "iterations_per_call": ppo_config.iterations_per_call}
+            "iterations_per_call": ppo_config.iterations_per_call,
+            "reset_capacity": trainer.reset_capacity}
 
 
 def main() -> int:
@@ -128,6 +133,9 @@ def main() -> int:
                         help="auto-reset placements to compare in training: light (poses.Poses, "
                         "a velocity task's default) or placed (MJX kinematics, com and "
                         "contacts); the raw rate is measured once for both")
+    parser.add_argument("--reset-capacity", type=int, nargs="+", default=[None],
+                        help="auto-reset block sizes (envs per block per device, "
+                        "ppo.reset_capacity) to compare in training; default: the config's")
     parser.add_argument("overrides", nargs="*", help="config overrides, as for train.py")
     parser.add_argument("--out", type=Path, help="also write the JSON here")
     args = parser.parse_args()
@@ -151,12 +159,16 @@ def main() -> int:
                                  "--resets placed")
     results, raw = [], {}
     counts = args.devices or [None]
-    for precision, env_name, n, d, resets in itertools.product(
-            args.precision, args.env, args.num_envs, counts, args.resets):
+    if any(c is not None and c < 1 for c in args.reset_capacity):
+        raise SystemExit(f"error: --reset-capacity {args.reset_capacity}: block sizes >= 1")
+    for precision, env_name, n, d, resets, capacity in itertools.product(
+            args.precision, args.env, args.num_envs, counts, args.resets, args.reset_capacity):
         jax.config.update("jax_default_matmul_precision", precision)
         config = cfglib.override(experiment.default_config(env_name), args.overrides)
         total = n * (d or 1)
         ppo = dataclasses.replace(config.ppo, num_envs=total)
+        if capacity is not None:
+            ppo = dataclasses.replace(ppo, reset_capacity=capacity)
         env = experiment.build_env(config)
         if resets is not None:
             env.light_autoreset = resets == "light"
@@ -166,7 +178,8 @@ def main() -> int:
                "learner_matmul_precision": config.ppo.matmul_precision or precision,
                "device": device.device_kind, "platform": device.platform,
                "physics_iterations": config.env.physics.iterations,
-               "physics_ls_iterations": config.env.physics.ls_iterations}
+               "physics_ls_iterations": config.env.physics.ls_iterations,
+               "reset_capacity_asked": capacity}
         if d is not None:
             row.update(devices=d, envs_per_device=n)
         if not args.no_raw:
@@ -178,17 +191,26 @@ def main() -> int:
             row.update(train_rate(env, ppo, args.train_calls, d))
             if "raw_env_steps_per_s" in row:
                 row["train_over_raw"] = row["train_env_steps_per_s"] / row["raw_env_steps_per_s"]
+        same = lambda r: r["reset_capacity_asked"] == capacity  # noqa: E731
         base = next((r for r in results if r["env"] == args.env[0] and r["num_envs"] == total
-                     and r["precision"] == precision and r["resets"] == row["resets"]),
-                    None)
+                     and r["precision"] == precision and r["resets"] == row["resets"]
+                     and same(r)), None)
         if base is not None and env_name != args.env[0]:
             for key in ("raw_env_steps_per_s", "train_env_steps_per_s"):
                 if key in row and key in base:
                     row[f"{key.split('_env')[0]}_over_{args.env[0]}"] = row[key] / base[key]
         first = next((r for r in results if r.get("devices") == counts[0]
                       and r["env"] == env_name and r["precision"] == precision
-                      and r.get("envs_per_device") == n and r["resets"] == row["resets"]),
-                     None)
+                      and r.get("envs_per_device") == n and r["resets"] == row["resets"]
+                      and same(r)), None)
+        if capacity != args.reset_capacity[0] and "train_env_steps_per_s" in row:
+            c0 = next((r for r in results if r["env"] == env_name and r["num_envs"] == total
+                       and r["precision"] == precision and r["resets"] == row["resets"]
+                       and r.get("devices") == d and "train_env_steps_per_s" in r
+                       and r.get("reset_capacity_asked") == args.reset_capacity[0]), None)
+            if c0 is not None:
+                row[f"train_over_capacity_{c0['reset_capacity']}"] = (
+                    row["train_env_steps_per_s"] / c0["train_env_steps_per_s"])
         if d is not None and first is not None and "train_env_steps_per_s" in row:
             per_device = first["train_env_steps_per_s"] / counts[0]
             row["scaling_efficiency"] = row["train_env_steps_per_s"] / (d * per_device)
