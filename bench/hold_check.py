@@ -64,7 +64,12 @@ def main() -> int:
     parser.add_argument("--release", type=float, default=0.05,
                         help="--drive lets go when the box is this close to the target, m")
     parser.add_argument("--out", type=Path, help="also write the JSON here")
+    parser.add_argument("overrides", nargs="*", metavar="env.KEY=VALUE",
+                        help="env config overrides, applied last (e.g. env.physics.impratio=10)")
     args = parser.parse_args()
+    bad = [o for o in args.overrides if not o.startswith("env.")]
+    if bad:
+        parser.error(f"override {bad[0]!r}: only env.KEY=VALUE overrides apply here")
 
     import jax
     import jax.numpy as jnp
@@ -72,6 +77,7 @@ def main() -> int:
 
     import envs  # noqa: F401  (registers the task definitions)
     from jaxloco import math as jmath
+    from jaxloco.running.experiment import override_env
     from jaxloco.tasks import get_task
     from jaxloco.tasks.manipulation import Span
 
@@ -99,8 +105,10 @@ def main() -> int:
                                            held_progress=every),
         randomization_enabled=config.randomization_enabled and not args.no_randomization)
     try:
+        if args.overrides:
+            config = override_env(args.env, config, args.overrides)
         env = task.make(config)
-    except ValueError as e:  # a PolicyFileError, or a bad --task-joints
+    except ValueError as e:  # a PolicyFileError, a bad --task-joints or override
         raise SystemExit(f"error: {e}") from None
     walker, adr = env.walker, env.box.qpos_adr
     steps = int(round(args.seconds / env.dt))
@@ -158,7 +166,8 @@ def main() -> int:
                "progress": args.progress, "progress_started": started,
                "randomization": config.randomization_enabled,
                "walker": args.walker, "drive": args.drive,
-               "task_joints": config.hierarchy.task_joints if walker is not None else None}
+               "task_joints": config.hierarchy.task_joints if walker is not None else None,
+               "overrides": args.overrides}
         closest, bent = map(np.asarray, probe(state))
         released = closest < args.release  # --drive has let go (latched)
         for t in range(1, steps + 1):

@@ -95,3 +95,21 @@ def test_collider_override_reaches_the_training_model():
     model = rb.build_spec(get_robot("h1"), config.env.physics).compile()
     on = {model.geom(g).name for g in range(model.ngeom) if model.geom_conaffinity[g]}
     assert {"left_knee", "right_shin"} <= on and "left_thigh1" not in on
+
+
+def test_friction_cone_and_impratio_reach_the_training_model():
+    """``env.physics.cone`` / ``impratio`` set MuJoCo's options (MJX takes the elliptic cone
+    with the G1's hand capsules colliding); bad values are refused naming the field."""
+    from mujoco import mjx
+
+    robot = get_robot("g1")
+    physics = rb.PhysicsConfig(colliders=("hands",), cone="elliptic", impratio=10.0)
+    model = rb.build_spec(robot, physics).compile()
+    assert model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC and model.opt.impratio == 10.0
+    mjx.put_model(model, impl="jax")
+    default = rb.build_spec(robot, rb.PhysicsConfig()).compile()
+    assert default.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL and default.opt.impratio == 1.0
+    with pytest.raises(ValueError, match="env.physics.cone='round'"):
+        rb.build_spec(robot, rb.PhysicsConfig(cone="round"))
+    with pytest.raises(ValueError, match="env.physics.impratio=0.0"):
+        rb.build_spec(robot, rb.PhysicsConfig(impratio=0.0))

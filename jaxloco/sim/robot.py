@@ -29,6 +29,11 @@ class PhysicsConfig:
     iteration stays within 8.5e-3 rad (2: 2.7e-3) of a 4-iteration, 8-line-search solve."""
     ls_iterations: int = 4
     """Line-search iterations per solver iteration."""
+    cone: str = "pyramidal"
+    """Friction cone of the contacts: "pyramidal" (MuJoCo's default) or "elliptic"."""
+    impratio: float = 1.0
+    """Ratio of frictional to normal constraint impedance (MuJoCo's ``opt.impratio``): above 1
+    friction resists sliding more stiffly, so a held object creeps less under a load."""
     matmul_precision: str = "highest"
     """Matmul precision of the env's reset and step (``jaxloco.precision``): full float32
     by default, so that GPU TF32 does not reach the contact solver; "" follows the global
@@ -55,6 +60,10 @@ class PhysicsConfig:
     per sphere and 3 per capsule (``jaxloco.sim.hfield_contact``); or "mjx", MJX's own
     colliders (a convex test against every prism around the shape, 4 contacts per pair). The
     deepest contact is the same (tested); "closest" is cheaper (bench/colliders.py)."""
+
+
+CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
+"""Choices of ``PhysicsConfig.cone``."""
 
 
 def menagerie_file(folder: str, name: str) -> Path:
@@ -246,6 +255,13 @@ def build_spec(robot: Robot, physics: PhysicsConfig = PhysicsConfig(), *, visual
     opt.solver = mujoco.mjtSolver.mjSOL_NEWTON
     opt.iterations = physics.iterations
     opt.ls_iterations = physics.ls_iterations
+    if physics.cone not in CONES:
+        raise ValueError(f"env.physics.cone={physics.cone!r}: expected one of "
+                         f"{', '.join(CONES)}")
+    if not physics.impratio > 0:
+        raise ValueError(f"env.physics.impratio={physics.impratio}: a ratio > 0")
+    opt.cone = CONES[physics.cone]
+    opt.impratio = physics.impratio
     opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_EULERDAMP
     return spec
 
