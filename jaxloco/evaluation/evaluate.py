@@ -68,20 +68,20 @@ def trained_config(task: Any, meta: dict[str, Any], name: str) -> Any:
     saved = meta.get("terrain")
     if saved and getattr(config, "terrain_enabled", False):
         config = dataclasses.replace(config, terrain=cfglib.from_dict(TerrainConfig, saved))
+
+    def restore(config, field, cls, record, what):
+        """``config`` with ``field`` read from the file's ``record``, or a ConfigError."""
+        try:
+            return dataclasses.replace(config, **{field: cfglib.from_dict(cls, record, field)})
+        except (TypeError, ValueError) as err:
+            raise cfglib.ConfigError(f"the policy file's {what}: {err}") from None
+
     physics = meta.get("physics")
     if physics:
-        try:
-            config = dataclasses.replace(config, physics=cfglib.from_dict(
-                PhysicsConfig, physics, "physics"))
-        except (TypeError, ValueError) as err:
-            raise cfglib.ConfigError(f"the policy file's training physics: {err}") from None
+        config = restore(config, "physics", PhysicsConfig, physics, "training physics")
     upper = (meta.get("upper_body") or {}).get("config")
     if upper and hasattr(config, "upper_body"):
-        try:
-            config = dataclasses.replace(config, upper_body=cfglib.from_dict(
-                UpperBodyConfig, upper, "upper_body"))
-        except (TypeError, ValueError) as err:
-            raise cfglib.ConfigError(f"the policy file's upper-body targets: {err}") from None
+        config = restore(config, "upper_body", UpperBodyConfig, upper, "upper-body targets")
     return config
 
 
