@@ -103,17 +103,14 @@ def main(argv: list[str] | None = None) -> int:
         from jaxloco.deployment.numpy_policy import NumpyPolicy, PolicyFileError
         from jaxloco.evaluation import evaluate as ev
         from jaxloco.running.experiment import enable_compilation_cache
-        from jaxloco.tasks import get_task
 
     enable_compilation_cache()
 
     path = args.policy / "policy.npz" if args.policy.is_dir() else args.policy
     try:
         policy = NumpyPolicy.load(path)
-        name = args.env or policy.meta["env"]
-        task = get_task(name)
         # the task as the policy trained on it (its file's terrain and physics)
-        task_config = ev.trained_config(task, policy.meta, name)
+        name, task, task_config = ev.policy_task(policy.meta, args.env)
     except (PolicyFileError, KeyError, ValueError) as err:
         print(f"error: {err.args[0] if isinstance(err, KeyError) else err}", file=sys.stderr)
         return 2

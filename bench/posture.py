@@ -41,16 +41,13 @@ def main() -> int:
     import envs  # noqa: F401  (registers the task definitions)
     from jaxloco.deployment.numpy_policy import NumpyPolicy, PolicyFileError
     from jaxloco.evaluation import evaluate as ev
-    from jaxloco.tasks import get_task
 
     try:
         policy = NumpyPolicy.load(args.policy)
     except (OSError, PolicyFileError) as e:
         raise SystemExit(f"error: {args.policy}: {e}") from None
-    name = policy.meta.get("env")
     try:
-        task = get_task(name)
-        trained = ev.trained_config(task, policy.meta, name)
+        name, task, trained = ev.policy_task(policy.meta)
         if not hasattr(trained, "commands"):
             raise SystemExit(f"error: {name} is not a velocity task (no command to walk at)")
         env = task.make(ev.eval_env_config(trained))

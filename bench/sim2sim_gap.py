@@ -117,10 +117,9 @@ def policy_config(policy):
     reads it: ``jaxloco.sim.terrain.of_config`` gives its height field, ``reset.pos_xy`` the
     spread of its starts around a tile's centre."""
     import envs  # noqa: F401  (registers the task definitions)
-    from jaxloco.evaluation.evaluate import trained_config
-    from jaxloco.tasks import get_task
+    from jaxloco.evaluation.evaluate import policy_task
 
-    return trained_config(get_task(policy.meta["env"]), policy.meta, policy.meta["env"])
+    return policy_task(policy.meta)[2]
 
 
 def scene(policy, variant: str, train_overrides: tuple[str, ...] = (), terrain=None,

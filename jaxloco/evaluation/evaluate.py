@@ -85,6 +85,17 @@ def trained_config(task: Any, meta: dict[str, Any], name: str) -> Any:
     return config
 
 
+def policy_task(meta: dict[str, Any], name: str | None = None) -> tuple[str, Any, Any]:
+    """(name, task, config) of the task a policy file is evaluated on: ``name``, by default
+    the one its ``meta`` says it trained on, with ``trained_config``'s config. An unknown
+    task is a KeyError, a record this version cannot read a ConfigError."""
+    from jaxloco.tasks import get_task
+
+    name = name or meta["env"]
+    task = get_task(name)
+    return name, task, trained_config(task, meta, name)
+
+
 def eval_env_config(env_config: Any, noise: bool = False) -> Any:
     """The env config with fixed commands and (by default) no observation noise."""
     commands = dataclasses.replace(env_config.commands, heading_command=False,
