@@ -139,6 +139,8 @@ def main() -> int:
     parser.add_argument("overrides", nargs="*", help="config overrides, as for train.py")
     parser.add_argument("--out", type=Path, help="also write the JSON here")
     args = parser.parse_args()
+    if any(c is not None and c < 1 for c in args.reset_capacity):
+        raise SystemExit(f"error: --reset-capacity {args.reset_capacity}: block sizes >= 1")
 
     import dataclasses
 
@@ -158,9 +160,12 @@ def main() -> int:
                 raise SystemExit(f"error: {env_name} has no light auto-resets; compare it with "
                                  "--resets placed")
     results, raw = [], {}
+
+    def find(**want):
+        """The first row measured so far with these values."""
+        return next((r for r in results if all(r.get(k) == v for k, v in want.items())), None)
+
     counts = args.devices or [None]
-    if any(c is not None and c < 1 for c in args.reset_capacity):
-        raise SystemExit(f"error: --reset-capacity {args.reset_capacity}: block sizes >= 1")
     for precision, env_name, n, d, resets, capacity in itertools.product(
             args.precision, args.env, args.num_envs, counts, args.resets, args.reset_capacity):
         jax.config.update("jax_default_matmul_precision", precision)
@@ -191,24 +196,18 @@ def main() -> int:
             row.update(train_rate(env, ppo, args.train_calls, d))
             if "raw_env_steps_per_s" in row:
                 row["train_over_raw"] = row["train_env_steps_per_s"] / row["raw_env_steps_per_s"]
-        same = lambda r: r["reset_capacity_asked"] == capacity  # noqa: E731
-        base = next((r for r in results if r["env"] == args.env[0] and r["num_envs"] == total
-                     and r["precision"] == precision and r["resets"] == row["resets"]
-                     and same(r)), None)
+        like = {"precision": precision, "resets": row["resets"]}
+        base = find(env=args.env[0], num_envs=total, reset_capacity_asked=capacity, **like)
         if base is not None and env_name != args.env[0]:
             for key in ("raw_env_steps_per_s", "train_env_steps_per_s"):
                 if key in row and key in base:
                     row[f"{key.split('_env')[0]}_over_{args.env[0]}"] = row[key] / base[key]
-        first = next((r for r in results if r.get("devices") == counts[0]
-                      and r["env"] == env_name and r["precision"] == precision
-                      and r.get("envs_per_device") == n and r["resets"] == row["resets"]
-                      and same(r)), None)
+        first = find(devices=counts[0], env=env_name, envs_per_device=n,
+                     reset_capacity_asked=capacity, **like)
         if capacity != args.reset_capacity[0] and "train_env_steps_per_s" in row:
-            c0 = next((r for r in results if r["env"] == env_name and r["num_envs"] == total
-                       and r["precision"] == precision and r["resets"] == row["resets"]
-                       and r.get("devices") == d and "train_env_steps_per_s" in r
-                       and r.get("reset_capacity_asked") == args.reset_capacity[0]), None)
-            if c0 is not None:
+            c0 = find(env=env_name, num_envs=total, devices=d,
+                      reset_capacity_asked=args.reset_capacity[0], **like)
+            if c0 is not None and "train_env_steps_per_s" in c0:
                 row[f"train_over_capacity_{c0['reset_capacity']}"] = (
                     row["train_env_steps_per_s"] / c0["train_env_steps_per_s"])
         if d is not None and first is not None and "train_env_steps_per_s" in row:
