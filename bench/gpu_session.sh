@@ -10,7 +10,9 @@
 # Runs longer than one call: pass run.checkpoint_envs=false; the run directory comes back as
 # $OUT/run.tar (the newest checkpoint, no TensorBoard events); carry it (e.g. as
 # .carry/run.tar) and set RESUME_TAR=.carry/run.tar on the next call to continue it with
-# train.py --resume.
+# train.py --resume; its compiled programs come back as $OUT/jaxcache.tar, and CACHE_TAR=FILE
+# on the next call starts from them (on the same kind of card the step compiles in a fraction
+# of the time).
 set -u
 start=$(date +%s); budget=${BUDGET:-560}; task=${TASK:-h1_flat}
 left() { echo $(( start + budget - $(date +%s) )); }
@@ -21,6 +23,18 @@ export JAX_DEFAULT_MATMUL_PRECISION=${PRECISION:-default}  # the networks only: 
 # compiled for 323 s again (the first call: 345 s); on a CPU a cached resume compiles in a
 # quarter of the time.
 export JAXLOCO_COMPILATION_CACHE=${JAXLOCO_COMPILATION_CACHE:-$PWD/.jaxcache}
+# A fresh machine has an empty cache: CACHE_TAR (the jaxcache.tar an earlier call brought back,
+# carried e.g. as .carry/jaxcache.tar) fills it first. JAX keys each entry by the program, the
+# device kind, the versions and the compile options, and those name XLA's autotuning cache,
+# a folder inside the cache folder: entries written with the cache at another path miss (seen
+# on the CPU with train.py), as they do on another kind of card. The archive records its path.
+if [ -n "${CACHE_TAR:-}" ]; then
+  mkdir -p "$JAXLOCO_COMPILATION_CACHE" && tar -xf "$CACHE_TAR" -C "$JAXLOCO_COMPILATION_CACHE" \
+    && echo "compile cache: $(ls "$JAXLOCO_COMPILATION_CACHE" | wc -l) entries from $CACHE_TAR"
+  was=$(cat "$JAXLOCO_COMPILATION_CACHE/PATH" 2>/dev/null)
+  [ "$was" = "$JAXLOCO_COMPILATION_CACHE" ] || echo "compile cache: written at '$was', not" \
+    "$JAXLOCO_COMPILATION_CACHE: its entries will miss"
+fi
 if [ -n "${BENCH:-}" ]; then
   timeout ${BENCH_S:-300} python3 bench/throughput.py --env ${BENCH_ENVS:-$task} \
     --num-envs $BENCH --train-envs ${TRAIN_ENVS:-8192} --train-calls 2 \
@@ -72,6 +86,18 @@ then
     rm -f $OUT/.run.tar; fi
 else
   echo "run.tar not made: no checkpoint under 16 MiB in $run/checkpoints"
+fi
+# The compiled programs come back as $OUT/jaxcache.tar for CACHE_TAR: the largest entries first
+# (the training step's), as many as fit in 15 MiB (a file from $OUT may have 16).
+cache=$JAXLOCO_COMPILATION_CACHE; entries=(); total=0
+for f in $(ls -S "$cache" 2>/dev/null | grep -v '^PATH$'); do
+  size=$(stat -c %s "$cache/$f"); [ $(( total + size )) -lt $(( 15 << 20 )) ] || continue
+  entries+=("$f"); total=$(( total + size ))
+done
+echo "$cache" > "$cache/PATH" 2>/dev/null
+if [ ${#entries[@]} -gt 0 ] && tar -cf $OUT/.jaxcache.tar -C "$cache" PATH "${entries[@]}"; then
+  mv $OUT/.jaxcache.tar $OUT/jaxcache.tar
+  echo "jaxcache.tar: ${#entries[@]} of $(ls "$cache" | wc -l) entries, $total bytes"
 fi
 echo "training done, $(left) s left"
 if [ $(left) -gt 30 ] && [ -f $run/policy.npz ]; then
