@@ -60,6 +60,18 @@ def test_stairs_step_height_grows_with_difficulty(small):
     assert _tile(small, 2, 1).min() < 0 and _tile(small, 2, 1)[0, 0] == 0.0  # inverted: a pit
 
 
+def test_stairs_and_box_heights_follow_their_spans():
+    """terrain.stairs_step and terrain.box_height set the parameter at difficulty 0 and 1."""
+    cfg = dataclasses.replace(SMALL, stairs_step=(0.10, 0.30), box_height=(0.02, 0.06))
+    terrain = T.generate(cfg)
+    for level in range(4):
+        steps = np.unique(np.round(_tile(terrain, level, 0)[40, :40], 4))
+        step = np.diff(steps).mean()
+        assert 0.10 + 0.2 * level / 4 - 0.006 <= step <= 0.10 + 0.2 * (level + 1) / 4 + 0.006
+        assert np.abs(_tile(terrain, level, 2)).max() <= 0.02 + 0.04 * (level + 1) / 4 + 1e-6
+    assert np.abs(_tile(terrain, 3, 2)).max() > 0.02 + 0.04 * 3 / 4 * 0.9  # the bound is used
+
+
 def test_slopes_and_platforms(small):
     tile = _tile(small, 3, 4)  # pyramid slope, d in [0.75, 1)
     grad = np.diff(tile[40, :25]).mean() / SMALL.horizontal_scale

@@ -41,10 +41,16 @@ class TerrainConfig:
     vertical_scale: float = 0.005
     """Height quantum, m (heights are rounded to it, as in Isaac Lab)."""
     seed: int = 0
+    stairs_step: tuple[float, float] = (0.05, 0.23)
+    """Stair riser height at difficulty 0 and at difficulty 1, m (linear between; Isaac Lab's
+    step_height_range). On this height field a riser is a 0.1 m ramp (``horizontal_scale``),
+    not the vertical face of Isaac Lab's mesh: a higher top stands in for that."""
     step_width: float = 0.3
     stairs_platform: float = 3.0
     box_size: float = 0.45
     box_platform: float = 2.0
+    box_height: tuple[float, float] = (0.05, 0.20)
+    """Bound h of the boxes' height offsets U(-h, h) at difficulty 0 and at difficulty 1, m."""
     rough_noise: tuple[float, float] = (0.02, 0.10)
     rough_step: float = 0.02
     slope_platform: float = 2.0
@@ -78,6 +84,11 @@ def _tile_window(cfg: TerrainConfig, level: int, column: int) -> tuple[slice, sl
     return slice(b + column * n, b + (column + 1) * n), slice(b + level * n, b + (level + 1) * n)
 
 
+def _between(span: tuple[float, float], difficulty: float) -> float:
+    """The parameter at ``difficulty`` of a (difficulty 0, difficulty 1) span."""
+    return span[0] + (span[1] - span[0]) * difficulty
+
+
 def _tile(kind: str, difficulty: float, cfg: TerrainConfig, rng: np.random.Generator) -> np.ndarray:
     """[n, n] vertex heights of one tile (n = tile_size / horizontal_scale), m."""
     hs = cfg.horizontal_scale
@@ -87,13 +98,13 @@ def _tile(kind: str, difficulty: float, cfg: TerrainConfig, rng: np.random.Gener
     edge = np.minimum(np.minimum(x, cfg.tile_size - x), np.minimum(y, cfg.tile_size - y))
     centre = cfg.tile_size / 2
     if kind in ("pyramid_stairs", "inverted_pyramid_stairs"):
-        step = 0.05 + 0.18 * difficulty
+        step = _between(cfg.stairs_step, difficulty)
         top = centre - cfg.stairs_platform / 2  # distance from the edge where the platform starts
         # The outermost ring is at ground level; each step_width inwards climbs one step.
         h = np.floor(np.minimum(edge, top) / cfg.step_width) * step
         return h if kind == "pyramid_stairs" else -h
     if kind == "boxes":
-        amp = 0.05 + 0.15 * difficulty
+        amp = _between(cfg.box_height, difficulty)
         cells = int(math.ceil(cfg.tile_size / cfg.box_size))
         grid = rng.uniform(-amp, amp, (cells, cells))
         idx_y = np.minimum((y / cfg.box_size).astype(int), cells - 1)
