@@ -16,10 +16,13 @@ from jaxloco.tasks.velocity import HeightScanConfig, VelocityConfig, VelocityTas
 def default_config() -> VelocityConfig:
     return VelocityConfig(
         robot="h1",
-        # Only the feet collide with the terrain: the configuration RESULTS.md's h1_rough
-        # results were measured with. env.physics.colliders=knees,shins adds Menagerie's
-        # knee spheres and shin capsules (docs/environments.md, "Leg collisions": their CPU cost).
-        physics=PhysicsConfig(ground_friction=0.5, joint_frictionloss=0.1),
+        # The knee spheres and the upper shins collide with the terrain besides the feet: their
+        # contacts decide a climb of native 0.23 m box stairs, which the feet-only policy
+        # fails in 9 of 10 episodes (RESULTS.md, "h1_rough with leg collisions"). Other sets
+        # and their CPU cost: docs/environments.md, "Leg collisions";
+        # env.physics.colliders=() is the feet alone.
+        physics=PhysicsConfig(ground_friction=0.5, joint_frictionloss=0.1,
+                              colliders=("knees", "upper_shins")),
         terrain_enabled=True, height_scan=HeightScanConfig(enabled=True),
         randomization_enabled=True)
 

@@ -61,10 +61,11 @@ _LEG_SHAPES = {  # (body suffix, geom type, how many) -> names per side
     "thighs": ("hip_pitch_link", mujoco.mjtGeom.mjGEOM_CAPSULE, ("thigh1", "thigh2")),
 }
 # Added (not in the stock model): the stock shin capsule's upper 0.24 m, where the stair edges
-# hit. policies/h1_rough.npz on native box stairs of 0.20 and 0.23 m (stock model, every shape)
-# touches them with its knee links within 0.25 m of the knee axis in 88% and 99% of such
-# contacts (bench/stairs_contacts.py), and with the knees and these shapes on (the feet aside)
-# it fails the 0.23 m stairs as with every shape (stairs_colliders.py). MJX collides a shape
+# hit. The feet-only h1_rough policy (results/h1_rough-h200/policy.npz) on native box stairs
+# of 0.20 and 0.23 m (stock model, every shape) touches them with its knee links within 0.25 m
+# of the knee axis in 88% and 99% of such contacts (bench/stairs_contacts.py), and with the
+# knees and these shapes on (the feet aside) it fails the 0.23 m stairs as with every shape
+# (stairs_colliders.py); h1_rough trains with both sets on. MJX collides a shape
 # with a height field through a grid of cells sized by its bounding radius: 4 x 4 cells of
 # 0.1 m for this one (0.145 m) against 6 x 6 for the whole shin (0.225 m).
 _UPPER_SHIN = (0.025, (0.02, 0.0, 0.0, 0.02, 0.0, -0.24))  # radius, capsule from-to
