@@ -12,6 +12,13 @@ self-collision pairs) instead, the task's other settings as they are; --field hf
 compares the height-field colliders of spheres and capsules (MJX's prism tests,
 jaxloco's closest points).
 
+--capsule-baseline REV also runs each choice with the capsule height-field collider of git
+revision REV (its jaxloco/sim/hfield_contact.py loaded beside this one), the rows interleaved
+with the others', to measure a change of that collider in one process:
+
+    python bench/colliders.py --env h1_rough --sets none knees,upper_shins --num-envs 128 \
+        --rounds 5 --capsule-baseline 1004e1a
+
 raw: a jitted lax.scan of the vmapped env step with uniform random actions (no learning,
 no resets), as bench/throughput.py's raw rate. Each row gives the median over the rounds
 and ``over_first``: its rate divided by the first choice's (list "none", feet only, first).
@@ -29,6 +36,26 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from jaxloco.running.rundir import write_json  # noqa: E402  (after the path)
 
 
+def baseline_capsules(rev: str):
+    """``capsule_collider`` of git revision ``rev``'s jaxloco/sim/hfield_contact.py, for the
+    A/B (a revision from before the factory: its ``capsule_hfield``, whatever the cells)."""
+    import importlib.util
+    import subprocess
+    import tempfile
+
+    root = Path(__file__).resolve().parents[1]
+    source = subprocess.run(["git", "show", f"{rev}:jaxloco/sim/hfield_contact.py"], cwd=root,
+                            check=True, capture_output=True, text=True).stdout
+    path = Path(tempfile.mkdtemp()) / "hfield_contact_baseline.py"
+    path.write_text(source)
+    spec = importlib.util.spec_from_file_location("hfield_contact_baseline", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    if hasattr(module, "capsule_collider"):
+        return module.capsule_collider
+    return lambda cells: module.capsule_hfield
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--env", default="h1_rough")
@@ -39,6 +66,8 @@ def main() -> int:
     parser.add_argument("--num-envs", type=int, default=8192)
     parser.add_argument("--raw-steps", type=int, default=100)
     parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--capsule-baseline", metavar="REV",
+                        help="also run each choice with this git revision's capsule collider")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
 
@@ -49,7 +78,13 @@ def main() -> int:
     from jaxloco import config as cfglib
     from jaxloco.running import experiment
 
+    from jaxloco.sim import hfield_contact
+
     device = jax.devices()[0]
+    ours = hfield_contact.capsule_collider
+    colliders = {"": ours}
+    if args.capsule_baseline:
+        colliders[args.capsule_baseline] = baseline_capsules(args.capsule_baseline)
     runs = []
     for sets in args.sets:
         if args.field == "hfield_contacts":
@@ -58,16 +93,21 @@ def main() -> int:
             value = "()" if sets == "none" else f"({sets})"
         config = cfglib.override(experiment.default_config(args.env),
                                  [f"env.physics.{args.field}={value}"])
-        env = experiment.build_env(config)
-        roll = jax.jit(random_steps(env, args.num_envs, args.raw_steps))
-        state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0),
-                                                              args.num_envs))
-        t0 = time.time()
-        compiled = roll.lower(state, jax.random.PRNGKey(1)).compile()
-        compile_s = time.time() - t0
-        jax.block_until_ready(compiled(state, jax.random.PRNGKey(1)))
-        runs.append({"sets": sets, "compiled": compiled, "state": state, "times": [],
-                     "compile_s": compile_s})
+        for rev, capsules in colliders.items():
+            hfield_contact.capsule_collider = capsules  # what use() puts in MJX's table
+            try:
+                env = experiment.build_env(config)
+                roll = jax.jit(random_steps(env, args.num_envs, args.raw_steps))
+                state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0),
+                                                                      args.num_envs))
+                t0 = time.time()
+                compiled = roll.lower(state, jax.random.PRNGKey(1)).compile()
+                compile_s = time.time() - t0
+            finally:
+                hfield_contact.capsule_collider = ours
+            jax.block_until_ready(compiled(state, jax.random.PRNGKey(1)))
+            runs.append({"sets": sets, "capsules": rev or "working tree", "compiled": compiled,
+                         "state": state, "times": [], "compile_s": compile_s})
     for r in range(args.rounds):
         for run in runs:
             t0 = time.time()
@@ -76,7 +116,8 @@ def main() -> int:
     rows = []
     for run in runs:
         median = sorted(run["times"])[len(run["times"]) // 2]
-        rows.append({"env": args.env, args.field: run["sets"], "num_envs": args.num_envs,
+        rows.append({"env": args.env, args.field: run["sets"], "capsules": run["capsules"],
+                     "num_envs": args.num_envs,
                      "raw_env_steps_per_s": args.num_envs * args.raw_steps / median,
                      "raw_compile_s": run["compile_s"], "rounds": args.rounds,
                      "device": device.device_kind, "platform": device.platform})

@@ -107,7 +107,7 @@ def mjx_contacts(model, qpos: np.ndarray, closest: bool) -> tuple[np.ndarray, np
 
     from jaxloco.sim import hfield_contact
 
-    with hfield_contact.use(closest):
+    with hfield_contact.use(closest, hfield_contact.sphere_cells(model)):
         mx = mjx.put_model(model, impl="jax")
         d0 = mjx.make_data(mx, impl="jax")
 

@@ -9,6 +9,7 @@ from jaxloco.sim import hfield_contact as hc
 
 RADIUS = 0.03
 CAPSULE = (0.014, 0.048)  # the H1's mid-foot capsule: radius, half-length
+UPPER_SHIN = (0.025, 0.12)  # jaxloco's H1 upper shin
 LEVEL = [np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0]  # a capsule's axis along x
 YAW_30 = [np.cos(np.pi / 12), 0.0, 0.0, np.sin(np.pi / 12)]
 
@@ -108,25 +109,84 @@ def test_a_ball_in_a_stair_corner_touches_tread_and_riser():
     assert dist[0].min() == pytest.approx(ref_dist[0].min(), abs=2e-5)
 
 
-@pytest.mark.parametrize("field_quat", [(1.0, 0.0, 0.0, 0.0), YAW_30],
-                         ids=["aligned", "field_turned"])
-def test_capsule_deepest_contact_is_native_mujoco_s(field_quat):
+@pytest.mark.parametrize("field_quat,capsule", [((1.0, 0.0, 0.0, 0.0), CAPSULE),
+                                                 (YAW_30, CAPSULE),
+                                                 ((1.0, 0.0, 0.0, 0.0), UPPER_SHIN)],
+                         ids=["aligned", "field_turned", "upper_shin"])
+def test_capsule_deepest_contact_is_native_mujoco_s(field_quat, capsule):
     """Where the capsule's axis stays above the surface (less than a radius deep), the deepest
     of jaxloco's 3 contacts is native MuJoCo's deepest contact (its convex / height-field
-    collider), distance and normal, on a field turned or not."""
+    collider), distance and normal, on a field turned or not, for a capsule of 3 x 3 cells
+    and one of 4 x 4 (whose spheres meet only the 2 x 2 cells around each)."""
     rng = np.random.default_rng(2)
-    model = scene(rng.uniform(0, 1, (12, 16)), *CAPSULE, field_quat=field_quat)
-    poses = random_poses(model, *CAPSULE, 200, rng)
+    model = scene(rng.uniform(0, 1, (12, 16)), *capsule, field_quat=field_quat)
+    poses = random_poses(model, *capsule, 200, rng)
     native, native_n = native_deepest(model, poses)
     dist, n = mjx_contacts(model, poses, closest=True)
     assert dist.shape[1] == 3
-    shallow = (native < 0) & (native > -CAPSULE[0])
+    shallow = (native < 0) & (native > -capsule[0])
     assert shallow.sum() > 90
     np.testing.assert_allclose(dist.min(1)[shallow], native[shallow], atol=2e-4)
     deepest = n[np.arange(len(poses)), dist.argmin(1)]
     assert (np.sum(deepest * native_n, axis=1)[shallow] > 0.99).mean() > 0.97
-    assert ((dist.min(1) < 0) == (native < 0))[native > -CAPSULE[0]].mean() > 0.99
+    assert ((dist.min(1) < 0) == (native < 0))[native > -capsule[0]].mean() > 0.99
     assert (n[dist < 0][:, 2] > 0).all()  # every active normal points out of the terrain
+
+
+def _field(rng, cells=101):
+    """A rough HFieldInfo, 0.1 m cells, heights up to 0.3 m."""
+    from mujoco.mjx._src.collision_types import HFieldInfo
+
+    return HFieldInfo(pos=jnp.zeros(3), mat=jnp.eye(3), size=np.array([5.0, 5.0, 0.3, 0.1]),
+                      nrow=cells, ncol=cells,
+                      data=jnp.asarray(rng.uniform(0, 1, (cells, cells)), jnp.float32))
+
+
+@pytest.mark.parametrize("grid", [(2, 2), (3, 3), (4, 4), (3, 5)])
+def test_each_cell_edge_is_searched_once(grid):
+    h = _field(np.random.default_rng(0))
+    tris = np.asarray(hc._triangles(h, jnp.array([0.31, 0.22, 0.1]), 0.145, grid))
+    edges = np.stack([tris, np.roll(tris, -1, axis=1)], axis=2).reshape(-1, 2, 3)
+    key = lambda e: tuple(sorted(map(tuple, np.round(e, 5))))  # noqa: E731
+    kept = [key(e) for e in edges[hc._unique_edges(grid)]]
+    sx, sy = grid
+    assert len(kept) == len(set(kept)) == 3 * sx * sy + sx + sy
+    assert set(kept) == {key(e) for e in edges}
+
+
+def test_a_long_capsule_s_spheres_need_only_their_own_cells():
+    """The upper-shin capsule (4 x 4 cells): each of its three spheres against its own 2 x 2
+    cells gives the contacts it gets against all 16, wherever it is less than a radius deep."""
+    import jax
+    from mujoco.mjx._src.collision_types import GeomInfo
+
+    rng = np.random.default_rng(0)
+    h, count = _field(rng), 2048
+    pos = np.column_stack([rng.uniform(-2, 2, (count, 2)), rng.uniform(0.1, 0.4, count)])
+    mats = np.linalg.qr(rng.normal(size=(count, 3, 3)))[0]
+    size = np.tile([*UPPER_SHIN, 0.0], (count, 1))
+
+    def contacts(cells):
+        def one(p, m, s):
+            return hc._capsule_hfield(h, GeomInfo(pos=p, mat=m, size=s), (4, 4), cells)
+        args = (jnp.asarray(a, jnp.float32) for a in (pos, mats, size))
+        return [np.asarray(x) for x in jax.jit(jax.vmap(one))(*args)]
+
+    (dist, p, n), (ref, ref_p, ref_n) = contacts((2, 2)), contacts((4, 4))
+    shallow = ((dist < 0) | (ref < 0)) & (dist > -UPPER_SHIN[0]) & (ref > -UPPER_SHIN[0])
+    assert shallow.sum() > 800
+    np.testing.assert_allclose(dist[shallow], ref[shallow], atol=2e-5)
+    # Where two faces are about as near (a corner), float rounding may pick the other one
+    # (4 of these contacts): as deep, its point and normal a little off.
+    moved = np.linalg.norm(p - ref_p, axis=-1)[shallow]
+    assert np.mean(moved < 1e-5) > 0.99 and moved.max() < 1e-3
+    assert np.mean(np.sum(n * ref_n, axis=-1)[shallow] > 1 - 1e-6) > 0.99
+
+
+def test_sphere_cells_are_sized_by_the_widest_capsule():
+    assert hc.sphere_cells(scene(np.zeros((12, 16)), *CAPSULE)) == (2, 2)
+    assert hc.sphere_cells(scene(np.zeros((12, 16)), 0.08, 0.1)) == (3, 3)
+    assert hc.sphere_cells(scene(np.zeros((12, 16)), RADIUS)) == (1, 1)  # no capsule
 
 
 def test_a_capsule_across_a_ridge_gets_a_middle_contact():

@@ -168,6 +168,7 @@ class RobotEnv(Env):
             raise ValueError(f"env.physics.hfield_contacts={config.physics.hfield_contacts!r}: "
                              f"expected one of {', '.join(HFIELD_CONTACTS)}")
         self.mjx_model = mjx.put_model(self.mj_model, impl="jax")
+        self._sphere_cells = hfield_contact.sphere_cells(self.mj_model)
         with self.physics_scope():  # the contact arrays are sized by the collision functions
             self._data0 = mjx.make_data(self.mjx_model, impl="jax")
         substeps = config.ctrl_dt / config.physics.timestep
@@ -357,7 +358,7 @@ class RobotEnv(Env):
         its height-field colliders (``PhysicsConfig.hfield_contacts``)."""
         physics = self.config.physics
         with precision.scope(physics.matmul_precision), \
-                hfield_contact.use(physics.hfield_contacts == "closest"):
+                hfield_contact.use(physics.hfield_contacts == "closest", self._sphere_cells):
             yield
 
     # ----------------------------------------------------------------- reset and step

@@ -16,10 +16,13 @@ split along its (0, 0)-(1, 1) diagonal):
   deepest one on a triangle whose normal, and whose contact normal, are more than ~8 degrees
   from the first's (the second face at a corner, such as a stair's tread and riser; inactive,
   distance 1, where there is none): 2 contacts per sphere.
-- ``capsule_hfield``: that deepest contact for the sphere at each end of the capsule (the two
-  contacts a capsule lying on a plane has in MuJoCo), and that of the sphere at the axis
+- ``capsule_collider``: that deepest contact for the sphere at each end of the capsule (the
+  two contacts a capsule lying on a plane has in MuJoCo), and that of the sphere at the axis
   point nearest a triangle edge where it is deeper than both, or touches more than a radius
-  from both (a stair nose or ridge under the middle): 3 contacts per capsule.
+  from both (a stair nose or ridge under the middle): 3 contacts per capsule. The edges are
+  those of the cells around the whole capsule; each sphere meets only the triangles of the
+  few cells its radius spans (``sphere_cells``), so that a long capsule (the H1's upper shin,
+  4 x 4 cells) costs little more than a short one.
 
 A point under the surface (a penetration deeper than the radius) is pushed out through the
 nearest surface point, where MJX's convex test against one prism may use the prism's side
@@ -27,8 +30,8 @@ wall, which lies inside the terrain. Normals point from the height field to the 
 positions lie halfway between the surfaces, as MJX's do.
 
 MJX chooses its collision functions from a table keyed by geom types (in a private module,
-``mujoco.mjx._src.collision_driver``). ``use(True)`` puts these in that table while a model's
-data is made and while its steps are traced, which is how ``RobotEnv`` applies
+``mujoco.mjx._src.collision_driver``). ``use(True, cells)`` puts these in that table while a
+model's data is made and while its steps are traced, which is how ``RobotEnv`` applies
 ``PhysicsConfig.hfield_contacts``; the table is restored afterwards.
 ``tests/test_hfield_contact.py`` checks both against geometry and against MJX's colliders.
 """
@@ -40,6 +43,8 @@ from typing import Iterator
 
 import jax
 import jax.numpy as jnp
+import mujoco
+import numpy as np
 from mujoco.mjx._src import collision_driver
 from mujoco.mjx._src import math as mjx_math
 from mujoco.mjx._src.collision_convex import collider
@@ -105,6 +110,19 @@ def _triangles(h, centre: jax.Array, rbound: jax.Array,
 
     first, second = jax.vmap(cell)(rs, cs)
     return jnp.concatenate([first, second])
+
+
+def _unique_edges(subgrid_size: tuple[int, int]) -> np.ndarray:
+    """Indices, into the [6 * cells] edges of ``_triangles``' triangles (edge e of triangle t at
+    3 t + e, from vertex e to e + 1), of each edge of the cell grid once: every edge of the first
+    triangles (diagonal, top, left: 3 per cell), then the second triangles' bottom edges of the
+    first row and right edges of the last column, which no first triangle has. The others
+    (40 of a 4 x 4 grid's 96) are a first triangle's edges again."""
+    sx, sy = subgrid_size
+    cells = sx * sy
+    rs, cs = np.repeat(np.arange(sy), sx), np.tile(np.arange(sx), sy)
+    second = 3 * (cells + np.arange(cells))
+    return np.concatenate([np.arange(3 * cells), second[rs == 0], second[cs == sx - 1] + 1])
 
 
 def _up(tris: jax.Array) -> jax.Array:
@@ -173,7 +191,7 @@ def sphere_hfield(h, s, subgrid_size: tuple[int, int]):
     return dist, pos, jax.vmap(mjx_math.make_frame)(normal)
 
 
-def _capsule_hfield(h, cap, subgrid_size: tuple[int, int]):
+def _capsule_hfield(h, cap, subgrid_size: tuple[int, int], sphere_cells: tuple[int, int]):
     """Contacts (dist [3], pos [3, 3], normal [3, 3]) of capsule ``cap`` with height field ``h``:
     the deepest contact of each end's sphere (as a capsule on a plane has, in MuJoCo), and
     that of the sphere at the axis point nearest a triangle edge, where it is deeper than
@@ -182,57 +200,93 @@ def _capsule_hfield(h, cap, subgrid_size: tuple[int, int]):
     inside the capsule. The middle point is the axis point nearest any triangle edge, so
     where the capsule is closer to an edge near one end, a second support under its middle
     is not found (measured against native MuJoCo's deepest contact only:
-    bench/hfield_contacts.py)."""
+    bench/hfield_contacts.py).
+
+    The edges searched for the middle are those of the cells around the whole capsule
+    (``subgrid_size``, each edge once); each of the three spheres is then collided with the
+    triangles of the ``sphere_cells`` around it, which hold every triangle a sphere of the
+    capsule's radius can touch (MJX sizes a sphere's cells so). Where a sphere's centre is
+    more than a radius under the surface, the nearest surface point is sought among those
+    cells only, as ``sphere_hfield`` does."""
     radius, half = cap.size[0], cap.size[1]
     centre = h.mat.T @ (cap.pos - h.pos)
     axis = h.mat.T @ cap.mat[:, 2]
     ends = jnp.stack([centre - half * axis, centre + half * axis])
     tris = _triangles(h, centre, radius + half, subgrid_size)
-    up = _up(tris)
-    dist, normal, closest = jax.vmap(_point_contacts, in_axes=(0, None, None, None))(
-        ends, radius, tris, up)
-    deepest = jnp.argmin(dist, axis=1)
-    end_dist = jnp.take_along_axis(dist, deepest[:, None], 1)[:, 0]
-    end_normal = normal[jnp.arange(2), deepest]
-    end_pos = _midpoint(closest[jnp.arange(2), deepest], ends, end_normal, radius)
-
     edges = jnp.stack([tris, jnp.roll(tris, -1, axis=1)], axis=2).reshape(-1, 2, 3)
+    edges = edges[_unique_edges(subgrid_size)]
     on_axis, on_edge = jax.vmap(mjx_math.closest_segment_to_segment_points,
                                 in_axes=(None, None, 0, 0))(ends[0], ends[1], edges[:, 0],
                                                             edges[:, 1])
     # The sphere (the capsule's radius) at the axis point nearest a triangle edge: its
     # deepest contact, like the ends', so that the sign and normal are those of the surface.
     middle = on_axis[jnp.argmin(jnp.linalg.norm(on_axis - on_edge, axis=-1))]
-    dist, normal, closest = _point_contacts(middle, radius, tris, up)
-    j = jnp.argmin(dist)
-    mid_dist, mid_normal = dist[j], normal[j]
-    # deeper than both ends, or a support of its own (a nose under the middle, more than a
-    # radius from either end) from its first touch rather than once it is the deepest
+    spheres = jnp.concatenate([ends, middle[None]])
+    if tuple(sphere_cells) == tuple(subgrid_size):  # the capsule's own cells: no fewer
+        dist, normal, closest = jax.vmap(_point_contacts, in_axes=(0, None, None, None))(
+            spheres, radius, tris, _up(tris))
+    else:
+        cells = jax.vmap(_triangles, in_axes=(None, 0, None, None))(h, spheres, radius,
+                                                                      sphere_cells)
+        dist, normal, closest = jax.vmap(_point_contacts, in_axes=(0, None, 0, 0))(
+            spheres, radius, cells, jax.vmap(_up)(cells))
+    deepest = jnp.argmin(dist, axis=1)
+    rows = jnp.arange(3)
+    dist, normal = dist[rows, deepest], normal[rows, deepest]
+    pos = _midpoint(closest[rows, deepest], spheres, normal, radius)
+    # the middle: deeper than both ends, or a support of its own (a nose under the middle,
+    # more than a radius from either end) from its first touch rather than once it is the
+    # deepest
     apart = jnp.all(jnp.linalg.norm(ends - middle, axis=-1) > radius)
-    mid_active = (mid_dist < jnp.min(end_dist) - 1e-4) | ((mid_dist < 0) & apart)
-    mid_pos = _midpoint(closest[j], middle, mid_normal, radius)
-    return _to_world(h, jnp.append(end_dist, jnp.where(mid_active, mid_dist, 1.0)),
-                     jnp.concatenate([end_pos, mid_pos[None]]),
-                     jnp.concatenate([end_normal, mid_normal[None]]))
+    mid_active = (dist[2] < jnp.min(dist[:2]) - 1e-4) | ((dist[2] < 0) & apart)
+    return _to_world(h, dist.at[2].set(jnp.where(mid_active, dist[2], 1.0)), pos, normal)
 
 
-@collider(ncon=3)
-def capsule_hfield(h, cap, subgrid_size: tuple[int, int]):
-    """MJX collision function (height field, capsule): 3 contacts per pair."""
-    dist, pos, normal = _capsule_hfield(h, cap, subgrid_size)
-    return dist, pos, jax.vmap(mjx_math.make_frame)(normal)
+def capsule_collider(sphere_cells: tuple[int, int]):
+    """MJX collision function (height field, capsule): 3 contacts per pair, each sphere of
+    the capsule collided with the ``sphere_cells`` (at most the capsule's own) around it."""
+
+    @collider(ncon=3)
+    def capsule_hfield(h, cap, subgrid_size: tuple[int, int]):
+        cells = tuple(min(a, b) for a, b in zip(sphere_cells, subgrid_size))
+        dist, pos, normal = _capsule_hfield(h, cap, subgrid_size, cells)
+        return dist, pos, jax.vmap(mjx_math.make_frame)(normal)
+
+    return capsule_hfield
+
+
+def sphere_cells(model: mujoco.MjModel) -> tuple[int, int]:
+    """Cells (x, y) around a sphere of the widest capsule that collides with a height field
+    of ``model``, on the finest such field: MJX's sizing of a sphere's cells (2 x 2 for the
+    H1's leg capsules, radius 0.014-0.025 m, on 0.1 m cells)."""
+    cells = (1, 1)
+    for g1, g2, _ in collision_driver.geom_pairs(model):
+        if (model.geom_type[g1] != mujoco.mjtGeom.mjGEOM_HFIELD
+                or model.geom_type[g2] != mujoco.mjtGeom.mjGEOM_CAPSULE):
+            continue
+        field = model.geom_dataid[g1]
+        nrow, ncol = model.hfield_nrow[field], model.hfield_ncol[field]
+        xsize, ysize = model.hfield_size[field][:2]
+        radius = model.geom_size[g2][0]
+        x = min(int(np.ceil(2 * radius / (2 * xsize / (ncol - 1)))) + 1, ncol)
+        y = min(int(np.ceil(2 * radius / (2 * ysize / (nrow - 1)))) + 1, nrow)
+        cells = (max(cells[0], x), max(cells[1], y))
+    return cells
 
 
 @contextlib.contextmanager
-def use(enabled: bool = True) -> Iterator[None]:
+def use(enabled: bool, cells: tuple[int, int] = (2, 2)) -> Iterator[None]:
     """Within this block MJX collides spheres and capsules with height fields through
-    ``sphere_hfield`` and ``capsule_hfield`` (``enabled``) or through its own colliders; the
-    table is restored afterwards. Wrap both ``mjx.make_data`` (it sizes the contact arrays)
-    and the tracing of every step with it."""
+    ``sphere_hfield`` and ``capsule_collider(cells)`` (``enabled``; ``cells``: the model's
+    ``sphere_cells``) or through its own colliders; the table is restored afterwards. Wrap
+    both ``mjx.make_data`` (it sizes the contact arrays) and the tracing of every step with
+    it."""
     table = collision_driver._COLLISION_FUNC
     before = {key: table[key] for key in MJX_FUNCTIONS}
-    ours = {SPHERE: sphere_hfield, CAPSULE: capsule_hfield}
-    table.update(ours if enabled else MJX_FUNCTIONS)
+    if enabled:
+        table.update({SPHERE: sphere_hfield, CAPSULE: capsule_collider(cells)})
+    else:
+        table.update(MJX_FUNCTIONS)
     try:
         yield
     finally:
