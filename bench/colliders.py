@@ -77,7 +77,6 @@ def main() -> int:
     from bench.throughput import random_steps
     from jaxloco import config as cfglib
     from jaxloco.running import experiment
-
     from jaxloco.sim import hfield_contact
 
     device = jax.devices()[0]
