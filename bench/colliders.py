@@ -21,7 +21,8 @@ with the others', to measure a change of that collider in one process:
 
 raw: a jitted lax.scan of the vmapped env step with uniform random actions (no learning,
 no resets), as bench/throughput.py's raw rate. Each row gives the median over the rounds
-and ``over_first``: its rate divided by the first choice's (list "none", feet only, first).
+and ``over_first``: its rate divided by the first choice's (list "none", feet only, first)
+with the same capsule collider.
 """
 
 from __future__ import annotations
@@ -46,11 +47,12 @@ def baseline_capsules(rev: str):
     root = Path(__file__).resolve().parents[1]
     source = subprocess.run(["git", "show", f"{rev}:jaxloco/sim/hfield_contact.py"], cwd=root,
                             check=True, capture_output=True, text=True).stdout
-    path = Path(tempfile.mkdtemp()) / "hfield_contact_baseline.py"
-    path.write_text(source)
-    spec = importlib.util.spec_from_file_location("hfield_contact_baseline", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "hfield_contact_baseline.py"
+        path.write_text(source)
+        spec = importlib.util.spec_from_file_location("hfield_contact_baseline", path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
     if hasattr(module, "capsule_collider"):
         return module.capsule_collider
     return lambda cells: module.capsule_hfield
@@ -116,12 +118,13 @@ def main() -> int:
     for run in runs:
         median = sorted(run["times"])[len(run["times"]) // 2]
         rows.append({"env": args.env, args.field: run["sets"], "capsules": run["capsules"],
-                     "num_envs": args.num_envs,
+                     "num_envs": args.num_envs, "raw_steps": args.raw_steps,
                      "raw_env_steps_per_s": args.num_envs * args.raw_steps / median,
                      "raw_compile_s": run["compile_s"], "rounds": args.rounds,
                      "device": device.device_kind, "platform": device.platform})
-    for row in rows:
-        row["over_first"] = row["raw_env_steps_per_s"] / rows[0]["raw_env_steps_per_s"]
+    for row in rows:  # against the first choice with the same capsule collider
+        first = next(r for r in rows if r["capsules"] == row["capsules"])
+        row["over_first"] = row["raw_env_steps_per_s"] / first["raw_env_steps_per_s"]
         print(json.dumps(row), flush=True)
     write_json(args.out, rows)
     return 0

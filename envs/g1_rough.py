@@ -40,12 +40,13 @@ def isaac_g1_rewards() -> dict[str, Term]:
 def default_config() -> VelocityConfig:
     return VelocityConfig(
         robot="g1",
-        # Only the feet collide with the terrain, as on h1_rough; env.physics.colliders=shins
-        # or shins,thighs adds leg capsules (docs/environments.md, "Leg collisions"). Joint friction
-        # 0.2 N m x U(0.5, 2) spans Menagerie's 0.3, and the wrists collide with the hips:
-        # the two stock-model settings the first g1_flat policy's native gap was most
-        # sensitive to (g1_flat, not randomised, trains at the stock 0.3). Ground friction
-        # 0.5 is the low end of the randomised foot friction, so that the foot's draw decides.
+        # Only the feet collide with the terrain (h1_rough adds its knees and upper shins);
+        # env.physics.colliders=shins or shins,thighs adds leg capsules (docs/environments.md,
+        # "Leg collisions"). Joint friction 0.2 N m x U(0.5, 2) spans Menagerie's 0.3, and the
+        # wrists collide with the hips: the two stock-model settings the first g1_flat
+        # policy's native gap was most sensitive to (g1_flat, not randomised, trains at the
+        # stock 0.3). Ground friction 0.5 is the low end of the randomised foot friction, so
+        # that the foot's draw decides.
         physics=PhysicsConfig(ground_friction=0.5, joint_frictionloss=0.2,
                               self_collisions=("wrists_hips",)),
         rewards=isaac_g1_rewards(), termination=G1_TERMINATION,

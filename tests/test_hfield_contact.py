@@ -117,7 +117,7 @@ def test_capsule_deepest_contact_is_native_mujoco_s(field_quat, capsule):
     """Where the capsule's axis stays above the surface (less than a radius deep), the deepest
     of jaxloco's 3 contacts is native MuJoCo's deepest contact (its convex / height-field
     collider), distance and normal, on a field turned or not, for a capsule of 3 x 3 cells
-    and one of 4 x 4 (whose spheres meet only the 2 x 2 cells around each)."""
+    and one of 4 x 4 (the spheres of both meet only the 2 x 2 cells around each)."""
     rng = np.random.default_rng(2)
     model = scene(rng.uniform(0, 1, (12, 16)), *capsule, field_quat=field_quat)
     poses = random_poses(model, *capsule, 200, rng)
@@ -145,13 +145,16 @@ def _field(rng, cells=101):
 @pytest.mark.parametrize("grid", [(2, 2), (3, 3), (4, 4), (3, 5)])
 def test_each_cell_edge_is_searched_once(grid):
     h = _field(np.random.default_rng(0))
-    tris = np.asarray(hc._triangles(h, jnp.array([0.31, 0.22, 0.1]), 0.145, grid))
-    edges = np.stack([tris, np.roll(tris, -1, axis=1)], axis=2).reshape(-1, 2, 3)
     key = lambda e: tuple(sorted(map(tuple, np.round(e, 5))))  # noqa: E731
-    kept = [key(e) for e in edges[hc._unique_edges(grid)]]
     sx, sy = grid
-    assert len(kept) == len(set(kept)) == 3 * sx * sy + sx + sy
-    assert set(kept) == {key(e) for e in edges}
+    # inside the field; then by its corner, where clipped cells repeat (every edge, not once)
+    for centre, once in (([0.31, 0.22, 0.1], True), ([-4.99, 4.98, 0.1], False)):
+        tris = np.asarray(hc._triangles(h, jnp.array(centre), 0.145, grid))
+        edges = np.stack([tris, np.roll(tris, -1, axis=1)], axis=2).reshape(-1, 2, 3)
+        kept = [key(e) for e in edges[hc._unique_edges(grid)]]
+        assert set(kept) == {key(e) for e in edges}
+        if once:
+            assert len(kept) == len(set(kept)) == 3 * sx * sy + sx + sy
 
 
 def test_a_long_capsule_s_spheres_need_only_their_own_cells():
@@ -186,7 +189,30 @@ def test_a_long_capsule_s_spheres_need_only_their_own_cells():
 def test_sphere_cells_are_sized_by_the_widest_capsule():
     assert hc.sphere_cells(scene(np.zeros((12, 16)), *CAPSULE)) == (2, 2)
     assert hc.sphere_cells(scene(np.zeros((12, 16)), 0.08, 0.1)) == (3, 3)
+    # 0.05 m cells along x (31 columns over 1.5 m), 0.1 m along y: (x, y), not the other way
+    assert hc.sphere_cells(scene(np.zeros((12, 31)), 0.08, 0.1)) == (5, 3)
     assert hc.sphere_cells(scene(np.zeros((12, 16)), RADIUS)) == (1, 1)  # no capsule
+
+
+def test_the_env_collides_capsules_with_its_model_s_cells(rough_h1):
+    """RobotEnv puts the capsule collider sized for its own model in MJX's table."""
+    from mujoco.mjx._src import collision_driver
+
+    env = rough_h1
+    assert env._sphere_cells == hc.sphere_cells(env.mj_model) == (2, 2)
+    with env.physics_scope():
+        assert collision_driver._COLLISION_FUNC[hc.CAPSULE].sphere_cells == (2, 2)
+    assert collision_driver._COLLISION_FUNC[hc.CAPSULE] is hc.MJX_FUNCTIONS[hc.CAPSULE]
+
+
+@pytest.fixture(scope="module")
+def rough_h1():
+    """h1_rough with its leg capsules, on a small terrain (nothing compiled)."""
+    from jaxloco import config as cfglib
+    from jaxloco.running import experiment
+
+    small = ["env.terrain.num_levels=2", "env.terrain.num_cols=7", "env.terrain.border=2.0"]
+    return experiment.build_env(cfglib.override(experiment.default_config("h1_rough"), small))
 
 
 def test_a_capsule_across_a_ridge_gets_a_middle_contact():

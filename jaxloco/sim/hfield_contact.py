@@ -244,7 +244,8 @@ def _capsule_hfield(h, cap, subgrid_size: tuple[int, int], sphere_cells: tuple[i
 
 def capsule_collider(sphere_cells: tuple[int, int]):
     """MJX collision function (height field, capsule): 3 contacts per pair, each sphere of
-    the capsule collided with the ``sphere_cells`` (at most the capsule's own) around it."""
+    the capsule collided with the ``sphere_cells`` (at most the capsule's own) around it; the
+    function keeps them as its ``sphere_cells``."""
 
     @collider(ncon=3)
     def capsule_hfield(h, cap, subgrid_size: tuple[int, int]):
@@ -252,30 +253,36 @@ def capsule_collider(sphere_cells: tuple[int, int]):
         dist, pos, normal = _capsule_hfield(h, cap, subgrid_size, cells)
         return dist, pos, jax.vmap(mjx_math.make_frame)(normal)
 
+    capsule_hfield.sphere_cells = tuple(sphere_cells)
     return capsule_hfield
+
+
+def _cells_spanned(radius: float, half_size: float, vertices: int) -> int:
+    """MJX's count of height-field cells along one axis (``half_size``, ``vertices``) that a
+    shape of bounding radius ``radius`` spans (``collision_driver._geom_groups``)."""
+    tick = 2 * half_size / (vertices - 1)
+    return min(int(np.ceil(2 * radius / tick)) + 1, vertices)
 
 
 def sphere_cells(model: mujoco.MjModel) -> tuple[int, int]:
     """Cells (x, y) around a sphere of the widest capsule that collides with a height field
-    of ``model``, on the finest such field: MJX's sizing of a sphere's cells (2 x 2 for the
-    H1's leg capsules, radius 0.014-0.025 m, on 0.1 m cells)."""
+    of ``model``, on the finest such field: MJX's sizing of a sphere's cells (2 x 2 for every
+    H1 leg capsule, radius 0.014-0.03 m, on 0.1 m cells; (1, 1) where no capsule meets a
+    height field)."""
     cells = (1, 1)
     for g1, g2, _ in collision_driver.geom_pairs(model):
         if (model.geom_type[g1] != mujoco.mjtGeom.mjGEOM_HFIELD
                 or model.geom_type[g2] != mujoco.mjtGeom.mjGEOM_CAPSULE):
             continue
-        field = model.geom_dataid[g1]
-        nrow, ncol = model.hfield_nrow[field], model.hfield_ncol[field]
-        xsize, ysize = model.hfield_size[field][:2]
-        radius = model.geom_size[g2][0]
-        x = min(int(np.ceil(2 * radius / (2 * xsize / (ncol - 1)))) + 1, ncol)
-        y = min(int(np.ceil(2 * radius / (2 * ysize / (nrow - 1)))) + 1, nrow)
+        field, radius = model.geom_dataid[g1], model.geom_size[g2][0]
+        x = _cells_spanned(radius, model.hfield_size[field][0], model.hfield_ncol[field])
+        y = _cells_spanned(radius, model.hfield_size[field][1], model.hfield_nrow[field])
         cells = (max(cells[0], x), max(cells[1], y))
     return cells
 
 
 @contextlib.contextmanager
-def use(enabled: bool, cells: tuple[int, int] = (2, 2)) -> Iterator[None]:
+def use(enabled: bool, cells: tuple[int, int]) -> Iterator[None]:
     """Within this block MJX collides spheres and capsules with height fields through
     ``sphere_hfield`` and ``capsule_collider(cells)`` (``enabled``; ``cells``: the model's
     ``sphere_cells``) or through its own colliders; the table is restored afterwards. Wrap
