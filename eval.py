@@ -24,8 +24,9 @@ from pathlib import Path
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    from jaxloco.running.cli import Parser
+
+    parser = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default=None, help="task (default: the one the policy names)")
     parser.add_argument("--policy", type=Path, required=True, help="policy.npz or a run dir")
     parser.add_argument("--episodes", type=int, default=None,

@@ -20,8 +20,9 @@ from pathlib import Path
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    from jaxloco.running.cli import Parser
+
+    parser = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default=None,
                         help="task name (see README's env table; default h1_flat)")
     parser.add_argument("overrides", nargs="*", help="dotted config overrides, e.g. "

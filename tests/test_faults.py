@@ -317,6 +317,20 @@ def _refused(argv, capsys, expected):
     assert captured.out == "", captured.out  # nothing announced for a run that never starts
 
 
+@pytest.mark.parametrize("argv, expected", [
+    (["--preset", "bogus"], "argument --preset: invalid choice: 'bogus'"),
+    (["--resume", "runs/x", "--run-dir", "runs/y"], "--resume continues its own directory"),
+    (["--devices", "two"], "argument --devices: invalid int value: 'two'"),
+])
+def test_a_bad_flag_is_one_error_line(argv, expected, capsys):
+    """train.py's flag refusals (argparse's) are one line too, without the usage block."""
+    with pytest.raises(SystemExit) as stop:
+        train.main(argv)
+    assert stop.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and expected in err[0], err
+
+
 @pytest.mark.parametrize("bad, expected", FRESH_REFUSALS)
 def test_bad_value_is_one_error_line_and_writes_nothing(bad, expected, tmp_path, capsys):
     run_dir = tmp_path / "never"
@@ -466,7 +480,7 @@ def test_eval_refuses_bad_input_in_one_line(args, expected, capsys):
         code = stop.code
     assert code == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert expected in err[-1] and "error: " in err[-1], err
+    assert len(err) == 1 and err[0].startswith("error: ") and expected in err[0], err
 
 
 def test_eval_overrides_reach_the_evaluated_env(monkeypatch, tmp_path):
