@@ -24,7 +24,7 @@ from pathlib import Path
 
 
 def main(argv: list[str] | None = None) -> int:
-    from jaxloco.running.cli import Parser
+    from jaxloco.running.cli import Parser, refuse
 
     parser = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default=None, help="task (default: the one the policy names)")
@@ -113,8 +113,7 @@ def main(argv: list[str] | None = None) -> int:
         # the task as the policy trained on it (its file's terrain and physics)
         name, task, task_config = ev.policy_task(policy.meta, args.env)
     except (PolicyFileError, KeyError, ValueError) as err:
-        print(f"error: {err.args[0] if isinstance(err, KeyError) else err}", file=sys.stderr)
-        return 2
+        return refuse(err)
     if policy.meta["env"] != name:
         print(f"note: policy was trained on {policy.meta['env']}, evaluating on {name}")
     if getattr(task.env_class, "evaluation", "commands") == "episodes":

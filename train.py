@@ -20,7 +20,7 @@ from pathlib import Path
 
 
 def main(argv: list[str] | None = None) -> int:
-    from jaxloco.running.cli import Parser
+    from jaxloco.running.cli import Parser, refuse
 
     parser = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default=None,
@@ -98,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
                 config = cfglib.override(config, experiment.CPU_PRESET)
             config = cfglib.override(config, args.overrides)
     except refusals as err:
-        return _refuse(err)
+        return refuse(err)
     if args.print_config:
         try:  # what training would refuse (collider sets, walker or init files) is refused
             # here too, in under a second: nothing compiles
@@ -106,14 +106,14 @@ def main(argv: list[str] | None = None) -> int:
             if not args.resume:  # a resume never reads its init_from file again
                 experiment.initial_policy(config, env)
         except refusals as err:
-            return _refuse(err)
+            return refuse(err)
         print(cfglib.dumps(config))
         return 0
     try:
         summary = experiment.run(config, args.resume or args.run_dir,
                                  resume=args.resume is not None, overwrite=args.overwrite)
     except refusals as err:
-        return _refuse(err)
+        return refuse(err)
     except experiment.TrainingDiverged as err:
         print(f"error: {err}", file=sys.stderr)
         return 1
@@ -124,13 +124,6 @@ def main(argv: list[str] | None = None) -> int:
     print(f"policy: {summary['policy']}\nevaluate: make eval POLICY={summary['policy']}"
           f"  (or .venv/bin/python eval.py --policy {summary['policy']})")
     return 0
-
-
-def _refuse(err: Exception) -> int:
-    """One "error:" line on stderr, exit code 2."""
-    text = err.args[0] if isinstance(err, KeyError) and err.args else str(err)
-    print(f"error: {' '.join(str(text).split())}", file=sys.stderr)
-    return 2
 
 
 if __name__ == "__main__":

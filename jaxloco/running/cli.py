@@ -1,8 +1,21 @@
-"""What train.py and eval.py share on their command lines."""
+"""What train.py and eval.py share on their command lines: one ``error:`` line per refusal."""
 
 from __future__ import annotations
 
 import argparse
+import sys
+
+
+def error_line(text: object) -> str:
+    """``error: text`` on one line (each run of whitespace, newlines included, one space)."""
+    return f"error: {' '.join(str(text).split())}"
+
+
+def refuse(err: object) -> int:
+    """One ``error:`` line on stderr (a KeyError's message without its quotes); exit code 2."""
+    text = err.args[0] if isinstance(err, KeyError) and err.args else err
+    print(error_line(text), file=sys.stderr)
+    return 2
 
 
 class Parser(argparse.ArgumentParser):
@@ -11,4 +24,4 @@ class Parser(argparse.ArgumentParser):
     prints the usage as before."""
 
     def error(self, message: str):
-        self.exit(2, f"error: {' '.join(message.split())} (see --help)\n")
+        self.exit(2, error_line(f"{message} (see --help)") + "\n")
