@@ -40,19 +40,14 @@ from jaxloco.running.rundir import write_json  # noqa: E402  (after the path)
 def baseline_capsules(rev: str):
     """``capsule_collider`` of git revision ``rev``'s jaxloco/sim/hfield_contact.py, for the
     A/B (a revision from before the factory: its ``capsule_hfield``, whatever the cells)."""
-    import importlib.util
     import subprocess
-    import tempfile
+    import types
 
-    root = Path(__file__).resolve().parents[1]
-    source = subprocess.run(["git", "show", f"{rev}:jaxloco/sim/hfield_contact.py"], cwd=root,
+    where = f"{rev}:jaxloco/sim/hfield_contact.py"
+    source = subprocess.run(["git", "show", where], cwd=Path(__file__).resolve().parents[1],
                             check=True, capture_output=True, text=True).stdout
-    with tempfile.TemporaryDirectory() as folder:
-        path = Path(folder) / "hfield_contact_baseline.py"
-        path.write_text(source)
-        spec = importlib.util.spec_from_file_location("hfield_contact_baseline", path)
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
+    module = types.ModuleType("hfield_contact_baseline")
+    exec(compile(source, where, "exec"), module.__dict__)
     if hasattr(module, "capsule_collider"):
         return module.capsule_collider
     return lambda cells: module.capsule_hfield
