@@ -49,11 +49,15 @@ def _tile(terrain, level, col):
     return terrain.heights[b + col * n: b + (col + 1) * n, b + level * n: b + (level + 1) * n]
 
 
+def _stair_step(tile):
+    """Mean riser height along a pyramid stairs tile's middle row, from its edge inwards."""
+    return np.diff(np.unique(np.round(tile[40, :40], 4))).mean()
+
+
 def test_stairs_step_height_grows_with_difficulty(small):
     for level in range(4):
         tile = _tile(small, level, 0)  # pyramid stairs
-        steps = np.unique(np.round(tile[40, :40], 4))
-        step = np.diff(steps).mean()
+        step = _stair_step(tile)
         # difficulty d in [level/4, (level+1)/4): step = 0.05 + 0.18 d
         assert 0.05 + 0.18 * level / 4 - 0.006 <= step <= 0.05 + 0.18 * (level + 1) / 4 + 0.006
         assert tile[0, 0] == 0.0 and tile[40, 40] == tile.max()
@@ -65,8 +69,7 @@ def test_stairs_and_box_heights_follow_their_spans():
     cfg = dataclasses.replace(SMALL, stairs_step=(0.10, 0.30), box_height=(0.02, 0.06))
     terrain = T.generate(cfg)
     for level in range(4):
-        steps = np.unique(np.round(_tile(terrain, level, 0)[40, :40], 4))
-        step = np.diff(steps).mean()
+        step = _stair_step(_tile(terrain, level, 0))
         assert 0.10 + 0.2 * level / 4 - 0.006 <= step <= 0.10 + 0.2 * (level + 1) / 4 + 0.006
         assert np.abs(_tile(terrain, level, 2)).max() <= 0.02 + 0.04 * (level + 1) / 4 + 1e-6
     assert np.abs(_tile(terrain, 3, 2)).max() > 0.02 + 0.04 * 3 / 4 * 0.9  # the bound is used
