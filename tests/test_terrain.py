@@ -75,6 +75,34 @@ def test_stairs_and_box_heights_follow_their_spans():
     assert np.abs(_tile(terrain, 3, 2)).max() > 0.02 + 0.04 * 3 / 4 * 0.9  # the bound is used
 
 
+def test_upsample_by_hand():
+    samples = np.array([[0.0, 1.0], [2.0, 3.0]])  # [y, x] at 0 and 0.1 m
+    got = T._upsample(samples, 0.1, np.array([0.0, 0.025, 0.1]))
+    # h(x, y) = 10 x + 20 y on this square
+    np.testing.assert_allclose(got, [[0.0, 0.25, 1.0], [0.5, 0.75, 1.5], [2.0, 2.25, 3.0]])
+
+
+def test_finer_grid_steeper_risers_same_rough():
+    """At horizontal_scale 0.05 a riser is a 0.05 m ramp, the steps keep their height and
+    width, and the rough tiles keep their 0.1 m sampling (rough_spacing), interpolated."""
+    fine = T.generate(dataclasses.replace(SMALL, horizontal_scale=0.05))
+    n = int(SMALL.tile_size / 0.05)
+    for level in range(4):
+        row = _tile(fine, level, 0)[n // 2, : n // 2]  # pyramid stairs, edge to centre
+        rises = np.flatnonzero(np.diff(row) > 1e-6)
+        assert np.all(np.diff(rises) == 6)  # a 0.3 m tread is 6 cells; each rise is one cell
+        step = np.diff(np.unique(np.round(row, 4))).mean()
+        assert 0.05 + 0.18 * level / 4 - 0.006 <= step <= 0.05 + 0.18 * (level + 1) / 4 + 0.006
+    coarse_rough, fine_rough = _tile(T.generate(SMALL), 0, 3), _tile(fine, 0, 3)
+    assert 0.02 - 1e-6 <= fine_rough.min() and fine_rough.max() <= 0.10 + 1e-6
+    # independent draws 0.1 m apart differ by 0.032 m on average (5 levels 0.02 apart); the
+    # interpolated vertices 0.05 m apart by at most half of that, not by 0.032 again
+    assert abs(np.abs(np.diff(coarse_rough, axis=1)).mean() - 0.032) < 0.004
+    assert np.abs(np.diff(fine_rough, axis=1)).mean() < 0.018
+    with pytest.raises(ValueError, match="rough_spacing 0.05 is finer"):
+        T.generate(dataclasses.replace(SMALL, rough_spacing=0.05))
+
+
 def test_slopes_and_platforms(small):
     tile = _tile(small, 3, 4)  # pyramid slope, d in [0.75, 1)
     grad = np.diff(tile[40, :25]).mean() / SMALL.horizontal_scale

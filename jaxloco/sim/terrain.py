@@ -37,14 +37,15 @@ class TerrainConfig:
     border: float = 20.0
     """Flat border around the tiles, m."""
     horizontal_scale: float = 0.1
-    """Vertex spacing, m."""
+    """Vertex spacing, m. A finer grid makes the stairs' risers steeper (each is one cell's
+    ramp); ``rough_spacing`` keeps the random-rough tiles as they are."""
     vertical_scale: float = 0.005
     """Height quantum, m (heights are rounded to it, as in Isaac Lab)."""
     seed: int = 0
     stairs_step: tuple[float, float] = (0.05, 0.23)
     """Stair riser height at difficulty 0 and at difficulty 1, m (linear between; Isaac Lab's
-    step_height_range). On this height field a riser is a 0.1 m ramp (``horizontal_scale``),
-    not the vertical face of Isaac Lab's mesh: a higher top stands in for that."""
+    step_height_range). On this height field a riser is a ramp one cell wide (0.1 m at the
+    default ``horizontal_scale``), not the vertical face of Isaac Lab's mesh."""
     step_width: float = 0.3
     stairs_platform: float = 3.0
     box_size: float = 0.45
@@ -53,6 +54,10 @@ class TerrainConfig:
     """Bound h of the boxes' height offsets U(-h, h) at difficulty 0 and at difficulty 1, m."""
     rough_noise: tuple[float, float] = (0.02, 0.10)
     rough_step: float = 0.02
+    rough_spacing: float = 0.1
+    """Spacing of the random-rough tiles' random heights, m (Isaac Lab's downsampled_scale,
+    its horizontal scale by default): on a finer grid the vertices between them are
+    interpolated linearly, so that the rough tiles do not grow rougher with the grid."""
     slope_platform: float = 2.0
     wave_length: float = 2.0
     """Wavelength of the wave terrain, m; its amplitude is 0.2 * difficulty."""
@@ -89,6 +94,14 @@ def _between(span: tuple[float, float], difficulty: float) -> float:
     return span[0] + (span[1] - span[0]) * difficulty
 
 
+def _upsample(samples: np.ndarray, spacing: float, coords: np.ndarray) -> np.ndarray:
+    """Bilinear interpolation of ``samples`` [rows=y, cols=x], taken every ``spacing`` m from
+    0, at the points ``coords`` x ``coords`` (m): [len(coords), len(coords)], [row=y, col=x]."""
+    at = np.arange(samples.shape[0]) * spacing
+    along_x = np.stack([np.interp(coords, at, row) for row in samples])
+    return np.stack([np.interp(coords, at, col) for col in along_x.T], axis=1)
+
+
 def _tile(kind: str, difficulty: float, cfg: TerrainConfig, rng: np.random.Generator) -> np.ndarray:
     """[n, n] vertex heights of one tile (n = tile_size / horizontal_scale), m."""
     hs = cfg.horizontal_scale
@@ -115,7 +128,10 @@ def _tile(kind: str, difficulty: float, cfg: TerrainConfig, rng: np.random.Gener
     if kind == "random_rough":
         lo, hi = cfg.rough_noise
         levels = np.arange(lo, hi + 1e-9, cfg.rough_step)
-        return rng.choice(levels, size=(n, n))
+        if math.isclose(cfg.rough_spacing, hs):
+            return rng.choice(levels, size=(n, n))
+        samples = int(math.ceil(cfg.tile_size / cfg.rough_spacing)) + 1
+        return _upsample(rng.choice(levels, size=(samples, samples)), cfg.rough_spacing, coords)
     if kind in ("pyramid_slope", "inverted_pyramid_slope"):
         slope = 0.4 * difficulty
         top = centre - cfg.slope_platform / 2
@@ -160,6 +176,9 @@ class Terrain:
 
 def generate(cfg: TerrainConfig) -> Terrain:
     """Deterministic for a seed: the same config always gives the same heights."""
+    if cfg.rough_spacing < cfg.horizontal_scale - 1e-9:
+        raise ValueError(f"terrain.rough_spacing {cfg.rough_spacing} is finer than the grid's "
+                         f"horizontal_scale {cfg.horizontal_scale}")
     rng = np.random.default_rng(cfg.seed)
     n, b = _cells(cfg)
     types = column_types(cfg)
