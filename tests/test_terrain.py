@@ -77,14 +77,16 @@ def test_stairs_and_box_heights_follow_their_spans():
 
 def test_upsample_by_hand():
     samples = np.array([[0.0, 1.0], [2.0, 3.0]])  # [y, x] at 0 and 0.1 m
-    got = T._upsample(samples, 0.1, np.array([0.0, 0.025, 0.1]))
-    # h(x, y) = 10 x + 20 y on this square
-    np.testing.assert_allclose(got, [[0.0, 0.25, 1.0], [0.5, 0.75, 1.5], [2.0, 2.25, 3.0]])
+    got = T._upsample(samples, np.array([0.0, 0.1]), np.array([0.0, 0.025, 0.1, 0.2]))
+    # h(x, y) = 10 x + 20 y on this square, held at its edge beyond 0.1 m
+    np.testing.assert_allclose(got, [[0.0, 0.25, 1.0, 1.0], [0.5, 0.75, 1.5, 1.5],
+                                     [2.0, 2.25, 3.0, 3.0], [2.0, 2.25, 3.0, 3.0]])
 
 
-def test_finer_grid_steeper_risers_same_rough():
-    """At horizontal_scale 0.05 a riser is a 0.05 m ramp, the steps keep their height and
-    width, and the rough tiles keep their 0.1 m sampling (rough_spacing), interpolated."""
+def test_finer_grid_steeper_risers_same_draws(small):
+    """At horizontal_scale 0.05 a riser is a 0.05 m ramp; the random numbers are the default
+    grid's, so the steps keep their heights and the random-rough heights sit on every second
+    vertex, interpolated between (rough_spacing 0.1)."""
     fine = T.generate(dataclasses.replace(SMALL, horizontal_scale=0.05))
     n = int(SMALL.tile_size / 0.05)
     for level in range(4):
@@ -92,15 +94,18 @@ def test_finer_grid_steeper_risers_same_rough():
         rises = np.flatnonzero(np.diff(row) > 1e-6)
         assert np.all(np.diff(rises) == 6)  # a 0.3 m tread is 6 cells; each rise is one cell
         step = np.diff(np.unique(np.round(row, 4))).mean()
-        assert 0.05 + 0.18 * level / 4 - 0.006 <= step <= 0.05 + 0.18 * (level + 1) / 4 + 0.006
-    coarse_rough, fine_rough = _tile(T.generate(SMALL), 0, 3), _tile(fine, 0, 3)
-    assert 0.02 - 1e-6 <= fine_rough.min() and fine_rough.max() <= 0.10 + 1e-6
-    # independent draws 0.1 m apart differ by 0.032 m on average (5 levels 0.02 apart); the
-    # interpolated vertices 0.05 m apart by at most half of that, not by 0.032 again
-    assert abs(np.abs(np.diff(coarse_rough, axis=1)).mean() - 0.032) < 0.004
-    assert np.abs(np.diff(fine_rough, axis=1)).mean() < 0.018
-    with pytest.raises(ValueError, match="rough_spacing 0.05 is finer"):
-        T.generate(dataclasses.replace(SMALL, rough_spacing=0.05))
+        assert abs(step - _stair_step(_tile(small, level, 0))) < 1e-5  # the same difficulty
+    for level in range(4):
+        coarse, rough = _tile(small, level, 3), _tile(fine, level, 3)
+        np.testing.assert_array_equal(rough[::2, ::2], coarse)
+        np.testing.assert_allclose(rough[::2, 1:-1:2], (coarse[:, :-1] + coarse[:, 1:]) / 2,
+                                   atol=1e-6)
+        np.testing.assert_allclose(rough[1:-1:2, ::2], (coarse[:-1] + coarse[1:]) / 2, atol=1e-6)
+        np.testing.assert_array_equal(rough[:, -1], rough[:, -2])  # held past the last draw
+    # a grid coarser than rough_spacing draws one height per vertex, as before the field
+    coarse_grid = T.generate(dataclasses.replace(SMALL, horizontal_scale=0.2))
+    rough = _tile(coarse_grid, 0, 3)
+    assert rough.shape == (40, 40) and len(np.unique(rough)) == 5
 
 
 def test_slopes_and_platforms(small):

@@ -38,7 +38,8 @@ class TerrainConfig:
     """Flat border around the tiles, m."""
     horizontal_scale: float = 0.1
     """Vertex spacing, m. A finer grid makes the stairs' risers steeper (each is one cell's
-    ramp); ``rough_spacing`` keeps the random-rough tiles as they are."""
+    ramp); with ``rough_spacing`` it draws the same random numbers, so the tiles' difficulties,
+    boxes and random-rough heights stay those of the default grid."""
     vertical_scale: float = 0.005
     """Height quantum, m (heights are rounded to it, as in Isaac Lab)."""
     seed: int = 0
@@ -56,8 +57,9 @@ class TerrainConfig:
     rough_step: float = 0.02
     rough_spacing: float = 0.1
     """Spacing of the random-rough tiles' random heights, m (Isaac Lab's downsampled_scale,
-    its horizontal scale by default): on a finer grid the vertices between them are
-    interpolated linearly, so that the rough tiles do not grow rougher with the grid."""
+    its horizontal scale by default; never finer than ``horizontal_scale``, which a coarser grid
+    uses instead). On a finer grid the heights sit on every (rough_spacing / horizontal_scale)-th
+    vertex from the tile's first, and the vertices between are interpolated linearly."""
     slope_platform: float = 2.0
     wave_length: float = 2.0
     """Wavelength of the wave terrain, m; its amplitude is 0.2 * difficulty."""
@@ -94,10 +96,10 @@ def _between(span: tuple[float, float], difficulty: float) -> float:
     return span[0] + (span[1] - span[0]) * difficulty
 
 
-def _upsample(samples: np.ndarray, spacing: float, coords: np.ndarray) -> np.ndarray:
-    """Bilinear interpolation of ``samples`` [rows=y, cols=x], taken every ``spacing`` m from
-    0, at the points ``coords`` x ``coords`` (m): [len(coords), len(coords)], [row=y, col=x]."""
-    at = np.arange(samples.shape[0]) * spacing
+def _upsample(samples: np.ndarray, at: np.ndarray, coords: np.ndarray) -> np.ndarray:
+    """Bilinear interpolation of ``samples`` [rows=y, cols=x], taken at ``at`` x ``at`` (m),
+    at the points ``coords`` x ``coords`` (held at the edge samples beyond them):
+    [len(coords), len(coords)], [row=y, col=x]."""
     along_x = np.stack([np.interp(coords, at, row) for row in samples])
     return np.stack([np.interp(coords, at, col) for col in along_x.T], axis=1)
 
@@ -128,10 +130,13 @@ def _tile(kind: str, difficulty: float, cfg: TerrainConfig, rng: np.random.Gener
     if kind == "random_rough":
         lo, hi = cfg.rough_noise
         levels = np.arange(lo, hi + 1e-9, cfg.rough_step)
-        if math.isclose(cfg.rough_spacing, hs):
+        spacing = max(cfg.rough_spacing, hs)
+        if math.isclose(spacing, hs):
             return rng.choice(levels, size=(n, n))
-        samples = int(math.ceil(cfg.tile_size / cfg.rough_spacing)) + 1
-        return _upsample(rng.choice(levels, size=(samples, samples)), cfg.rough_spacing, coords)
+        # as many draws as the grid of this spacing has vertices, on the first one's vertex
+        samples = int(round(cfg.tile_size / spacing))
+        return _upsample(rng.choice(levels, size=(samples, samples)),
+                         coords[0] + np.arange(samples) * spacing, coords)
     if kind in ("pyramid_slope", "inverted_pyramid_slope"):
         slope = 0.4 * difficulty
         top = centre - cfg.slope_platform / 2
@@ -176,9 +181,6 @@ class Terrain:
 
 def generate(cfg: TerrainConfig) -> Terrain:
     """Deterministic for a seed: the same config always gives the same heights."""
-    if cfg.rough_spacing < cfg.horizontal_scale - 1e-9:
-        raise ValueError(f"terrain.rough_spacing {cfg.rough_spacing} is finer than the grid's "
-                         f"horizontal_scale {cfg.horizontal_scale}")
     rng = np.random.default_rng(cfg.seed)
     n, b = _cells(cfg)
     types = column_types(cfg)
@@ -253,7 +255,7 @@ def tile_boxes(terrain: Terrain, tiles) -> np.ndarray:
     every other tile and the border), with no height field.
 
     Each vertex of the height grid becomes the top of the square cell around it, so a riser
-    stands where the height field's 0.1 m ramp has its middle: the same treads, with vertical
+    stands where the height field's one-cell ramp has its middle: the same treads, with vertical
     risers instead of MuJoCo's sloped triangles. Runs of equal height merge into one box; every
     box reaches down to 1 m below the lowest top."""
     cfg = terrain.config
