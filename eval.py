@@ -22,10 +22,10 @@ import argparse
 import sys
 from pathlib import Path
 
+from jaxloco.running.cli import Parser, refuse
+
 
 def main(argv: list[str] | None = None) -> int:
-    from jaxloco.running.cli import Parser, refuse
-
     parser = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default=None, help="task (default: the one the policy names)")
     parser.add_argument("--policy", type=Path, required=True, help="policy.npz or a run dir")
@@ -119,9 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(task.env_class, "evaluation", "commands") == "episodes":
         return _episodes(args, task, task_config, policy, path, name)
     if args.stage is not None:
-        print(f"error: --stage is for the loco-manipulation tasks; {name} has no stages",
-              file=sys.stderr)
-        return 2
+        return refuse(f"--stage is for the loco-manipulation tasks; {name} has no stages")
     if args.backend == "mujoco":
         from jaxloco.evaluation.sim2sim import evaluate_native, native_model
         from jaxloco.evaluation.tiles import box_tiles
@@ -153,8 +151,7 @@ def main(argv: list[str] | None = None) -> int:
                                      pos_xy=task_config.reset.pos_xy, model=model)
         except ev.TileSelectionError as err:
             what = "--scene boxes, " if args.scene == "boxes" else ""
-            print(f"error: {err} ({name}: {what}--levels / --terrain-types)", file=sys.stderr)
-            return 2
+            return refuse(f"{err} ({name}: {what}--levels / --terrain-types)")
         return _finish(report, commands, args, policy.meta["ctrl_dt"], path, name, "mujoco",
                        {"episode_s": seconds, "noise": False, "levels": args.levels,
                         "terrain_types": types, "scene": args.scene,
@@ -178,8 +175,7 @@ def main(argv: list[str] | None = None) -> int:
                              record=args.video_episodes if args.video else 0,
                              levels=args.levels, terrain_types=args.terrain_types)
     except ev.TileSelectionError as err:
-        print(f"error: {err} ({name}: --levels / --terrain-types)", file=sys.stderr)
-        return 2
+        return refuse(f"{err} ({name}: --levels / --terrain-types)")
     return _finish(report, commands, args, env.dt, path, name, "mjx",
                    {"episode_s": env_config.episode_length_s, "noise": args.noise,
                     "levels": args.levels, "terrain_types": args.terrain_types,
@@ -195,7 +191,7 @@ def _make(task, config, overrides, name):
     try:
         return task.make(override_env(name, config, overrides) if overrides else config)
     except ValueError as err:
-        print(f"error: {err}", file=sys.stderr)
+        refuse(err)
         return None
 
 
@@ -203,16 +199,16 @@ def _check_policy(policy, env, path, name) -> bool:
     """The policy fits the env (observation size, robot and joint order, control period);
     else an error."""
     if env.observation_size["state"][0] != policy.weights[0][0].shape[0]:
-        print(f"error: {path} expects {policy.weights[0][0].shape[0]} observations, {name} "
-              f"gives {env.observation_size['state'][0]}", file=sys.stderr)
+        refuse(f"{path} expects {policy.weights[0][0].shape[0]} observations, {name} "
+               f"gives {env.observation_size['state'][0]}")
         return False
     if env.action_size != policy.weights[-1][0].shape[1]:
-        print(f"error: {path} outputs {policy.weights[-1][0].shape[1]} actions, {name} takes "
-              f"{env.action_size}", file=sys.stderr)
+        refuse(f"{path} outputs {policy.weights[-1][0].shape[1]} actions, {name} takes "
+               f"{env.action_size}")
         return False
     if abs(env.dt - policy.meta["ctrl_dt"]) > 1e-9:
-        print(f"error: {path} was trained at a control period of {policy.meta['ctrl_dt']} s, "
-              f"{name} steps at {env.dt} s", file=sys.stderr)
+        refuse(f"{path} was trained at a control period of {policy.meta['ctrl_dt']} s, "
+               f"{name} steps at {env.dt} s")
         return False
     return _check_robot(policy, env.robot, path, name)
 
@@ -221,8 +217,8 @@ def _check_robot(policy, robot, path, name) -> bool:
     """The policy drives ``robot`` (a ``jaxloco.robots`` description) in its joint order;
     else an error."""
     if (policy.meta["robot"], policy.joint_names) != (robot.name, list(robot.joint_names)):
-        print(f"error: {path} drives robot {policy.meta['robot']!r}, {name} simulates "
-              f"{robot.name!r} (or another joint order)", file=sys.stderr)
+        refuse(f"{path} drives robot {policy.meta['robot']!r}, {name} simulates "
+               f"{robot.name!r} (or another joint order)")
         return False
     return True
 
@@ -238,9 +234,8 @@ def _episodes(args, task, task_config, policy, path, name) -> int:
     from jaxloco.evaluation import manipulation as man
 
     if args.command or args.levels or args.terrain_types or args.scene != "task":
-        print(f"error: {name} is evaluated by episodes: --command, --levels, --terrain-types "
-              "and --scene do not apply", file=sys.stderr)
-        return 2
+        return refuse(f"{name} is evaluated by episodes: --command, --levels, --terrain-types "
+                      "and --scene do not apply")
     from jaxloco.tasks.manipulation import with_hierarchy_of
 
     # a hierarchical policy file runs with the walker it embeds
@@ -254,8 +249,7 @@ def _episodes(args, task, task_config, policy, path, name) -> int:
     try:
         stage = env.checked_stage(args.stage)
     except ValueError as err:
-        print(f"error: --stage: {err}", file=sys.stderr)
-        return 2
+        return refuse(f"--stage: {err}")
     last = config.stages.num_stages - 1
     if args.backend == "mujoco":
         from jaxloco.evaluation.native_episodes import evaluate_native_episodes
