@@ -49,9 +49,15 @@ def _tile(terrain, level, col):
     return terrain.heights[b + col * n: b + (col + 1) * n, b + level * n: b + (level + 1) * n]
 
 
+def _stairs_row(tile):
+    """A pyramid stairs tile's middle row, from its edge to its centre."""
+    n = tile.shape[0]
+    return tile[n // 2, : n // 2]
+
+
 def _stair_step(tile):
     """Mean riser height along a pyramid stairs tile's middle row, from its edge inwards."""
-    return np.diff(np.unique(np.round(tile[40, :40], 4))).mean()
+    return np.diff(np.unique(np.round(_stairs_row(tile), 4))).mean()
 
 
 def test_stairs_step_height_grows_with_difficulty(small):
@@ -88,13 +94,12 @@ def test_finer_grid_steeper_risers_same_draws(small):
     grid's, so the steps keep their heights and the random-rough heights sit on every second
     vertex, interpolated between (rough_spacing 0.1)."""
     fine = T.generate(dataclasses.replace(SMALL, horizontal_scale=0.05))
-    n = int(SMALL.tile_size / 0.05)
     for level in range(4):
-        row = _tile(fine, level, 0)[n // 2, : n // 2]  # pyramid stairs, edge to centre
-        rises = np.flatnonzero(np.diff(row) > 1e-6)
+        stairs = _tile(fine, level, 0)
+        rises = np.flatnonzero(np.diff(_stairs_row(stairs)) > 1e-6)
         assert np.all(np.diff(rises) == 6)  # a 0.3 m tread is 6 cells; each rise is one cell
-        step = np.diff(np.unique(np.round(row, 4))).mean()
-        assert abs(step - _stair_step(_tile(small, level, 0))) < 1e-5  # the same difficulty
+        # the same difficulty
+        assert abs(_stair_step(stairs) - _stair_step(_tile(small, level, 0))) < 1e-5
     for level in range(4):
         coarse, rough = _tile(small, level, 3), _tile(fine, level, 3)
         np.testing.assert_array_equal(rough[::2, ::2], coarse)
